@@ -1,0 +1,1 @@
+"""padland services: one subpackage per service, plus the shared runtime."""

@@ -1,0 +1,1 @@
+"""Detector service: finds the landing pad in camera frames and publishes observations."""

@@ -1,0 +1,82 @@
+"""What every service's ``__main__`` needs: arguments, settings, logging, signals.
+
+A service's ``__main__.py`` does, in order: load settings, start logging, log the settings once,
+``with zenoh.open(conf) as session:``, then ``run(session, ...)``. These helpers keep that short.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+from typing import TypeVar
+
+from pydantic import BaseModel, ValidationError
+
+from services.runtime.settings import CONFIG_ENV, ConfigFileError
+
+S = TypeVar("S", bound=BaseModel)
+
+EXIT_CONFIG_ERROR = 2  # like argparse: the command line or configuration is wrong
+
+
+def parse_args(service: str, argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse a service's command line (``--config FILE``); sets ``PADLAND_CONFIG`` from it."""
+    parser = argparse.ArgumentParser(prog=f"padland run {service}",
+                                     description=f"Run the padland {service} service.")
+    parser.add_argument("--config", metavar="FILE",
+                        help=f"YAML configuration file (default: ${CONFIG_ENV})")
+    args = parser.parse_args(argv)
+    if args.config:
+        os.environ[CONFIG_ENV] = args.config
+    return args
+
+
+def load_settings(cls: type[S]) -> S:
+    """Build a settings object from defaults, YAML and environment.
+
+    Exits with status 2 and a readable message naming each bad value if validation fails.
+    """
+    try:
+        return cls()
+    except ValidationError as exc:
+        lines = [f"invalid {cls.__name__}:"]
+        for err in exc.errors(include_url=False):
+            where = ".".join(str(p) for p in err["loc"])
+            lines.append(f"  {where}: {err['msg']} (got {err.get('input')!r})")
+        print("\n".join(lines), file=sys.stderr)
+        raise SystemExit(EXIT_CONFIG_ERROR) from None
+    except ConfigFileError as exc:
+        print(f"configuration error: {exc}", file=sys.stderr)
+        raise SystemExit(EXIT_CONFIG_ERROR) from None
+
+
+def start_logging(service: str, level: str) -> logging.Logger:
+    """Log to stderr with the service name on every line; returns the service's logger."""
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format=f"%(asctime)s {service} %(levelname)s %(name)s: %(message)s")
+    return logging.getLogger(f"padland.{service}")
+
+
+def log_settings(log: logging.Logger, *settings: BaseModel) -> None:
+    """Log the effective configuration once, as JSON, one line per settings object."""
+    for s in settings:
+        log.info("%s %s", type(s).__name__, json.dumps(s.model_dump(mode="json")))
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGINT or SIGTERM; a second signal exits immediately."""
+    stop = threading.Event()
+
+    def handler(signum: int, _frame: object) -> None:
+        if stop.is_set():
+            raise SystemExit(128 + signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop

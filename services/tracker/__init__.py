@@ -1,0 +1,1 @@
+"""Tracker service: Kalman estimate of the landing pad from the detector's observations."""
