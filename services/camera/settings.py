@@ -1,0 +1,37 @@
+"""Camera settings."""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal
+
+from pydantic import Field, model_validator
+from pydantic_settings import SettingsConfigDict
+
+from services.runtime.settings import ServiceSettings
+
+
+class CameraSettings(ServiceSettings):
+    """Where frames come from and how they are described (env ``PADLAND_CAMERA_*``)."""
+
+    model_config = SettingsConfigDict(env_prefix="PADLAND_CAMERA_", extra="forbid")
+    section: ClassVar[str] = "camera"
+
+    source: str = "0"
+    rate_hz: float | None = Field(default=None, gt=0.0, le=1000.0)
+    loop: bool = False
+    encoding: Literal["bgr8", "mono8"] = "bgr8"
+    hfov_rad: float = Field(default=2.0, gt=0.0, lt=3.1)
+    fx_px: float | None = Field(default=None, gt=0.0)
+    fy_px: float | None = Field(default=None, gt=0.0)
+    cx_px: float | None = None
+    cy_px: float | None = None
+    max_read_failures: int = Field(default=10, ge=1)
+
+    @model_validator(mode="after")
+    def _intrinsics_all_or_none(self) -> CameraSettings:
+        given = [v is not None for v in (self.fx_px, self.fy_px, self.cx_px, self.cy_px)]
+        if any(given) and not all(given):
+            raise ValueError("give all of fx_px, fy_px, cx_px, cy_px or none (then hfov_rad "
+                             f"is used); got fx={self.fx_px} fy={self.fy_px} cx={self.cx_px} "
+                             f"cy={self.cy_px}")
+        return self

@@ -1,0 +1,162 @@
+"""The pad detector's core: features -> RANSAC homography -> observation (paper III-A, III-B).
+
+Pure: takes images as arrays, returns a :class:`Detection`; no bus, no settings, no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from services.detector.features import FeatureMatcher
+from services.detector.geometry import (
+    PlausibilityLimits,
+    observation_from_corners,
+    plausibility,
+    project,
+    template_points,
+)
+
+MIN_HOMOGRAPHY_MATCHES = 4  # a homography needs at least four correspondences (the paper)
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Parameters of :class:`PadDetector`.
+
+    Attributes:
+        method: feature method, "sift" or "orb".
+        ratio: Lowe ratio of the kNN (k = 2) match test.
+        min_matches: fewest ratio-test matches to attempt a homography (at least 4 is used).
+        min_inliers: fewest RANSAC inliers for a valid detection.
+        ransac_reproj_px: RANSAC reprojection threshold [px].
+        max_features: most features per image (0: unlimited for SIFT, 1500 for ORB).
+        limits: plausibility limits on the projected template quad.
+    """
+
+    method: str = "sift"
+    ratio: float = 0.75
+    min_matches: int = 8
+    min_inliers: int = 8
+    ransac_reproj_px: float = 4.0
+    max_features: int = 0
+    limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
+
+
+@dataclass
+class Detection:
+    """The detector's result for one image.
+
+    When ``valid`` is False, ``reason`` says why and every geometric field is None (``matches``
+    and ``inliers`` still count what was found). Angles [rad], positions and sizes [px].
+
+    Attributes:
+        valid: whether the pad was found.
+        reason: "" when valid, else a short explanation.
+        matches: ratio-test matches.
+        inliers: RANSAC inliers (0 if no homography was estimated).
+        homography: template -> image, shape (3, 3), or None.
+        corners_px: template TL, TR, BR, BL in the image, shape (4, 2), or None.
+        centroid_px: projected template centre, shape (2,), or None.
+        width_px: O_w, mean length of the template's top and bottom edges, or None.
+        height_px: O_h, mean length of the template's left and right edges, or None.
+        theta_rad: orientation folded into [-pi/4, pi/4), or None.
+    """
+
+    valid: bool
+    reason: str = ""
+    matches: int = 0
+    inliers: int = 0
+    homography: np.ndarray | None = None
+    corners_px: np.ndarray | None = None
+    centroid_px: np.ndarray | None = None
+    width_px: float | None = None
+    height_px: float | None = None
+    theta_rad: float | None = None
+
+    def z(self) -> np.ndarray:
+        """The observation Z = [x_c, y_c, O_w, O_h, theta], shape (5,).
+
+        Raises:
+            ValueError: if the detection is not valid.
+        """
+        if not self.valid or self.centroid_px is None:
+            raise ValueError(f"an invalid detection has no Z ({self.reason})")
+        return np.array(
+            [self.centroid_px[0], self.centroid_px[1], self.width_px, self.height_px,
+             self.theta_rad],
+            dtype=np.float64,
+        )
+
+
+class PadDetector:
+    """Finds the template pad in images.
+
+    Args:
+        template_image: the pad, uint8 gray (h, w) or BGR (h, w, 3).
+        params: detector parameters.
+
+    Raises:
+        ValueError: on bad parameters or a template without features (see FeatureMatcher).
+    """
+
+    def __init__(self, template_image: np.ndarray, params: DetectorParams | None = None) -> None:
+        self.params = params or DetectorParams()
+        gray = _to_gray(template_image)
+        self.template_size_px: tuple[int, int] = (int(gray.shape[1]), int(gray.shape[0]))
+        self._template_pts = template_points(*self.template_size_px)
+        self._matcher = FeatureMatcher(
+            gray, self.params.method, self.params.ratio, self.params.max_features
+        )
+        self._min_matches = max(MIN_HOMOGRAPHY_MATCHES, self.params.min_matches)
+
+    def detect(self, image: np.ndarray) -> Detection:
+        """Detect the pad in one image.
+
+        Args:
+            image: uint8 gray (H, W) or BGR (H, W, 3); not modified.
+
+        Returns:
+            The detection; ``valid`` False with a reason when the pad is not found or the
+            homography is implausible.
+
+        Raises:
+            ValueError: if ``image`` is not uint8 HxW or HxWx3.
+        """
+        gray = _to_gray(image)
+        tpl_pts, scene_pts = self._matcher.match(gray)
+        n = int(tpl_pts.shape[0])
+        if n < self._min_matches:
+            return Detection(False, f"only {n} matches (need {self._min_matches})", matches=n)
+        H, mask = cv2.findHomography(  # noqa: N806 (the paper's H)
+            tpl_pts, scene_pts, cv2.RANSAC, self.params.ransac_reproj_px
+        )
+        if H is None:
+            return Detection(False, f"homography: none found from {n} matches", matches=n)
+        inliers = int(np.count_nonzero(mask))
+        if inliers < self.params.min_inliers:
+            return Detection(
+                False, f"{inliers} inliers of {n} (need {self.params.min_inliers})",
+                matches=n, inliers=inliers,
+            )
+        pts = project(H, self._template_pts)
+        corners, centre = pts[:4], pts[4]
+        why = plausibility(corners, gray.shape[1], gray.shape[0], self.params.limits)
+        if why:
+            return Detection(False, f"homography: {why}", matches=n, inliers=inliers)
+        centroid, width_px, height_px, theta_rad = observation_from_corners(corners, centre)
+        return Detection(
+            True, "", matches=n, inliers=inliers, homography=H, corners_px=corners,
+            centroid_px=centroid, width_px=width_px, height_px=height_px, theta_rad=theta_rad,
+        )
+
+
+def _to_gray(image: np.ndarray) -> np.ndarray:
+    """The image as uint8 HxW: a view if already gray, one cvtColor if BGR."""
+    if image.dtype != np.uint8 or not (
+        image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)
+    ):
+        raise ValueError(f"expected a uint8 HxW or HxWx3 image, got {image.dtype} {image.shape}")
+    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)

@@ -1,0 +1,136 @@
+"""Reading docker-compose.yml: the one declaration of which services run, how and in what order.
+
+Pure: parses text and mappings, no processes. Supports what padland's file uses: ``command``
+(list or string), ``environment`` (mapping or list of ``K=V``), ``depends_on`` (list or mapping),
+``profiles``, YAML anchors/merge keys, and ``${VAR}``, ``${VAR:-default}``, ``${VAR-default}``
+interpolation.
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+_VAR = re.compile(r"\$\{(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?:(?P<op>:?-)(?P<default>[^}]*))?\}"
+                  r"|\$\$")
+
+
+class ComposeError(ValueError):
+    """docker-compose.yml does not say what padland needs; the message says what and where."""
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    """One service as declared: its command, environment, dependencies and profiles."""
+
+    name: str
+    command: list[str]
+    environment: dict[str, str] = field(default_factory=dict)
+    depends_on: list[str] = field(default_factory=list)
+    profiles: list[str] = field(default_factory=list)
+
+
+def interpolate(text: str, variables: Mapping[str, str]) -> str:
+    """Substitute ``${VAR}``, ``${VAR:-default}`` (unset or empty) and ``${VAR-default}`` (unset).
+
+    Raises:
+        ComposeError: for ``${VAR}`` with VAR unset and no default.
+    """
+    def sub(m: re.Match[str]) -> str:
+        if m.group(0) == "$$":
+            return "$"
+        name, op, default = m.group("name"), m.group("op"), m.group("default") or ""
+        value = variables.get(name)
+        if op == ":-" and not value:
+            return default
+        if op == "-" and value is None:
+            return default
+        if value is None:
+            raise ComposeError(f"variable {name} is not set and has no default")
+        return value
+
+    return _VAR.sub(sub, text)
+
+
+def parse_compose(text: str, variables: Mapping[str, str], source: str = "docker-compose.yml"
+                  ) -> dict[str, ServiceSpec]:
+    """Parse compose text into service specs, interpolating with ``variables``.
+
+    Raises:
+        ComposeError: malformed YAML, no services, a service without a command, an unknown
+            dependency or a dependency cycle.
+    """
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ComposeError(f"{source}: not valid YAML: {exc}") from exc
+    if not isinstance(doc, dict) or not isinstance(doc.get("services"), dict):
+        raise ComposeError(f"{source}: needs a 'services' mapping")
+    specs: dict[str, ServiceSpec] = {}
+    for name, body in doc["services"].items():
+        if not isinstance(body, dict):
+            raise ComposeError(f"{source}: service {name!r} must be a mapping")
+        command = body.get("command")
+        if isinstance(command, str):
+            command = shlex.split(command)
+        if not (isinstance(command, list) and command and all(isinstance(c, str) for c in command)):
+            raise ComposeError(f"{source}: service {name!r} needs a command (list of strings)")
+        env_raw = body.get("environment") or {}
+        if isinstance(env_raw, list):
+            env_raw = dict(item.split("=", 1) if "=" in item else (item, "") for item in env_raw)
+        env = {str(k): interpolate(str(v), variables) for k, v in env_raw.items()}
+        deps = body.get("depends_on") or []
+        deps = list(deps) if isinstance(deps, (list, dict)) else [deps]
+        specs[name] = ServiceSpec(name, [interpolate(c, variables) for c in command], env,
+                                  [str(d) for d in deps], list(body.get("profiles") or []))
+    for spec in specs.values():
+        for dep in spec.depends_on:
+            if dep not in specs:
+                raise ComposeError(f"{source}: {spec.name} depends on unknown service {dep!r}")
+    start_order(specs)  # raises on a cycle
+    return specs
+
+
+def load_compose(path: Path, variables: Mapping[str, str]) -> dict[str, ServiceSpec]:
+    """Read and parse a compose file (see :func:`parse_compose`)."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ComposeError(f"cannot read {path}: {exc}") from exc
+    return parse_compose(text, variables, str(path))
+
+
+def active(specs: Mapping[str, ServiceSpec], profiles: set[str]) -> dict[str, ServiceSpec]:
+    """The services compose would start: those without profiles or with an active one."""
+    return {n: s for n, s in specs.items() if not s.profiles or profiles & set(s.profiles)}
+
+
+def start_order(specs: Mapping[str, ServiceSpec]) -> list[str]:
+    """Names in an order where each service comes after its (selected) dependencies.
+
+    Raises:
+        ComposeError: on a dependency cycle.
+    """
+    order: list[str] = []
+    state: dict[str, str] = {}
+
+    def visit(name: str, path: list[str]) -> None:
+        if state.get(name) == "done":
+            return
+        if state.get(name) == "visiting":
+            raise ComposeError(f"dependency cycle: {' -> '.join([*path, name])}")
+        state[name] = "visiting"
+        for dep in specs[name].depends_on:
+            if dep in specs:
+                visit(dep, [*path, name])
+        state[name] = "done"
+        order.append(name)
+
+    for name in specs:
+        visit(name, [])
+    return order

@@ -1,0 +1,102 @@
+"""What a simulated landing achieved, computed from the messages it left on the bus. Pure."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from schemas import FlightMode, GroundTruth, SetpointSent
+
+AIRBORNE_HEIGHT_M = 0.3  # [m] above this the vehicle has left the ground
+NS_PER_S = 1e9
+
+
+def fold_square_rad(angle_rad: float) -> float:
+    """Angle folded for a square's four-fold symmetry into [-pi/4, pi/4)."""
+    return (angle_rad + math.pi / 4) % (math.pi / 2) - math.pi / 4
+
+
+@dataclass
+class Touchdown:
+    """The first ground contact after the vehicle had been airborne."""
+
+    stamp_ns: int
+    position_error_m: float
+    heading_error_deg: float
+
+
+def find_touchdown(truth: Sequence[GroundTruth]) -> Touchdown | None:
+    """The first on-ground sample after an airborne one, with its errors (None if none)."""
+    airborne = False
+    for gt in truth:
+        if gt.height_agl_m > AIRBORNE_HEIGHT_M and not gt.on_ground:
+            airborne = True
+        elif airborne and gt.on_ground:
+            dn = gt.vehicle_position_ned_m[0] - gt.pad_position_ned_m[0]
+            de = gt.vehicle_position_ned_m[1] - gt.pad_position_ned_m[1]
+            heading = fold_square_rad(gt.pad_yaw_rad - gt.vehicle_yaw_rad)
+            return Touchdown(gt.header.stamp_ns, math.hypot(dn, de), abs(math.degrees(heading)))
+    return None
+
+
+def approach_start_ns(truth: Sequence[GroundTruth]) -> int | None:
+    """Sim time at which the visual approach began: the first frame flown in OFFBOARD."""
+    for gt in truth:
+        if gt.flight_mode is FlightMode.OFFBOARD:
+            return gt.header.stamp_ns
+    return None
+
+
+def latency_ms(sent: Sequence[SetpointSent]) -> dict[str, float | int | None]:
+    """p50/p99/max of frame publication -> MAVLink send, wall time [ms]."""
+    samples = np.array([(s.send_wall_ns - s.header.source_wall_ns) / 1e6 for s in sent
+                        if s.header.source_wall_ns > 0], dtype=float)
+    if samples.size == 0:
+        return {"p50": None, "p99": None, "max": None, "count": 0}
+    return {"p50": round(float(np.percentile(samples, 50)), 3),
+            "p99": round(float(np.percentile(samples, 99)), 3),
+            "max": round(float(samples.max()), 3), "count": int(samples.size)}
+
+
+@dataclass
+class Summary:
+    """The JSON summary of ``padland up``."""
+
+    landed: bool
+    position_error_m: float | None
+    heading_error_deg: float | None
+    time_to_land_s: float | None
+    sim_time_s: float | None
+    frames: int
+    seed: int
+    wall_time_s: float
+    latency_ms: dict[str, float | int | None]
+    outcome: str
+    pad: str | None = None
+    lockstep: bool = True
+    services: dict[str, dict[str, object]] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain data for JSON."""
+        return asdict(self)
+
+
+def summarise(truth: Sequence[GroundTruth], sent: Sequence[SetpointSent], *, landed_phase: bool,
+              seed: int, wall_time_s: float, outcome: str, **extra: object) -> Summary:
+    """Build the summary. ``landed`` needs both the touchdown and the gateway's landed phase."""
+    touchdown = find_touchdown(truth)
+    start_ns = approach_start_ns(truth)
+    time_to_land = None
+    if touchdown is not None and start_ns is not None:
+        time_to_land = round((touchdown.stamp_ns - start_ns) / NS_PER_S, 3)
+    return Summary(
+        landed=bool(touchdown is not None and landed_phase),
+        position_error_m=None if touchdown is None else round(touchdown.position_error_m, 4),
+        heading_error_deg=None if touchdown is None else round(touchdown.heading_error_deg, 3),
+        time_to_land_s=time_to_land,
+        sim_time_s=round(truth[-1].header.stamp_ns / NS_PER_S, 3) if truth else None,
+        frames=len(truth), seed=seed, wall_time_s=round(wall_time_s, 3),
+        latency_ms=latency_ms(sent), outcome=outcome, **extra)  # type: ignore[arg-type]
