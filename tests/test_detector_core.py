@@ -3,10 +3,11 @@
 Truth is the observation of the warp's own homography (template corners and centre projected
 through it); the detector must recover it from pixels alone.
 
-What the default pad achieves (measured with this scene, 640x480): SIFT is valid and within
-the tolerances below from ~50 px pad side up; ORB (with the template matched at scales 1, 0.3
-and 0.12) from ~60 px, within the same tolerances from ~80 px. Both are tested over the same
-rotations and tilt; ORB's smallest tested size is 80 px.
+What the default pad achieves (measured over 3 seeded backgrounds x 6 angles x 2 positions,
+640x480): SIFT is always valid from 50 px pad side and always within the tolerances below from
+55 px (40 px: 27/36 valid). ORB (template matched at scales 1, 0.3, 0.12) is always valid from
+50 px but within tolerance only from ~60 px (35/36) and always from 70 px; at 40-45 px it gives
+valid-but-wrong homographies. So SIFT is tested from 60 px, ORB from 80 px.
 """
 
 import math
@@ -124,6 +125,12 @@ def test_mild_perspective_tilt(sift, orb, pad, background, method, side_px):
     assert_matches_truth(det.detect(render(pad, H, background)), H, pad.shape[1])
 
 
+def test_plain_ransac_agrees(pad, background):
+    det = PadDetector(pad, DetectorParams(robust_method="ransac"))
+    H = pad_homography(pad.shape[1], 200, 44.0)
+    assert_matches_truth(det.detect(render(pad, H, background)), H, pad.shape[1])
+
+
 def test_46_degrees_reads_as_minus_44(sift, pad, background):
     d = sift.detect(render(pad, pad_homography(pad.shape[1], 200, 46.0), background))
     assert d.valid, d.reason
@@ -160,6 +167,8 @@ def test_template_size_and_bad_inputs(pad):
     assert det.template_size_px == (pad.shape[1], pad.shape[0])
     with pytest.raises(ValueError, match="akaze"):
         PadDetector(pad, DetectorParams(method="akaze"))
+    with pytest.raises(ValueError, match="lmeds"):
+        PadDetector(pad, DetectorParams(robust_method="lmeds"))
     with pytest.raises(ValueError, match="uint8"):
         det.detect(np.zeros((48, 64), dtype=np.float32))
     with pytest.raises(ValueError, match="ratio"):

@@ -25,6 +25,8 @@ Laws (paper section IV):
   The height target becomes a down velocity ``vz = clamp(k_z * (Z_p - u_z), 0, max_descent)``.
 - landing condition (Algorithm 2): ``u_z <= land_height_m`` and ``|e_x|, |e_y| <
   land_max_error_px`` → LAND, latched until deactivation (the autopilot's land takes over).
+  Ours in addition: ``|e_theta| < land_max_heading_error_rad`` (AUTO.LAND descends without
+  turning, so the heading at hand-over is the landed heading).
 
 Required inputs: a fresh track state (stamp within ``state_timeout_s`` of ``now``, status not
 ``lost``) and fresh telemetry with the measured height and the gateway phase. Without them the
@@ -83,6 +85,7 @@ class LandingConfig:
     descend_max_error_px: float = 60.0
     land_height_m: float = 0.6
     land_max_error_px: float = 20.0
+    land_max_heading_error_rad: float = 0.05
     state_timeout_s: float = 0.5
     telemetry_timeout_s: float = 0.5
     height_scaled_gains: bool = True
@@ -214,10 +217,13 @@ class LandingController:
         """eq. 15's condition: ``|O_w - O_h| < square_tol_px``."""
         return abs(track.width_px - track.height_px) < self.config.square_tol_px
 
-    def landing_condition(self, u_z_m: float, e_x_px: float, e_y_px: float) -> bool:
-        """Algorithm 2: ``u_z <= land_height_m`` and centred within ``land_max_error_px``."""
+    def landing_condition(self, u_z_m: float, e_x_px: float, e_y_px: float,
+                          e_theta_rad: float) -> bool:
+        """Algorithm 2: ``u_z <= land_height_m``, centred within ``land_max_error_px``; and
+        (ours) aligned within ``land_max_heading_error_rad``."""
         return (u_z_m <= self.config.land_height_m
-                and self.centred(e_x_px, e_y_px, self.config.land_max_error_px))
+                and self.centred(e_x_px, e_y_px, self.config.land_max_error_px)
+                and abs(e_theta_rad) < self.config.land_max_heading_error_rad)
 
     # -- step ---------------------------------------------------------------------------------
     def update(self, dt_s: float, inputs: LandingInputs) -> SetpointCommand:
@@ -273,7 +279,7 @@ class LandingController:
         vz = min(max(self.config.descent_gain_per_s * (z_p - u_z), 0.0),
                  self.config.max_descent_mps)
 
-        if not coasting and self.landing_condition(u_z, e_x, e_y):
+        if not coasting and self.landing_condition(u_z, e_x, e_y, e_theta):
             self.state = LandingState.LAND
             return SetpointCommand(SetpointMode.LAND, f"landing condition: u_z {u_z:.2f} m, "
                                    f"e ({e_x:.1f}, {e_y:.1f}) px", height_target_m=0.0,

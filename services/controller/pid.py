@@ -141,15 +141,20 @@ class GainPreset:
     yaw: PidGains
 
 
-# fx = 205.5 px (640 px over 2.0 rad HFOV); reference height 4 m: 1 m offset = 51.4 px.
-# Gains were chosen with the kinematic closed loop of tests/test_controller_landing.py
-# (first-order velocity lag 0.35 s, one frame of delay at 20 Hz): metric loop gain
-# K = kp * fx / h_ref [1/s]. P: K = 0.7 (critically damped with the 0.35 s lag),
-# PD: K = 1.0 with damping, PID: the PD plus a small integral for steady wind.
+# fx = 205.5 px (640 px over 2.0 rad HFOV); reference height 4 m: 1 m offset = 51.4 px, so the
+# metric loop gain is K = kp * fx / h_ref = kp * 51.4 [1/s]. Chosen with the kinematic closed
+# loop in tests/test_controller_landing.py (first-order velocity lag 0.35 s, one frame of delay
+# at 20 Hz, 0.5-1 px noise), 150 px initial offset, height-scaled errors:
+#   p:   K = 0.69/s, critically damped with the 0.35 s lag (K = 1/(4*lag) = 0.71): settles to
+#        5 px in ~4.3 s from 4 m, overshoot < 2 px;
+#   pd:  K = 1.0/s with kd/kp = 0.13 s of damping: ~3.9 s from 4 m, overshoot < 2 px;
+#   pid: the PD at K = 0.9/s plus a slow integral (T_i = kp/ki = 58 s) for a steady wind
+#        offset; larger ki (>= 0.001) made the approach overshoot and creep (settling > 14 s).
+# Yaw: theta is measured directly in rad, K_yaw = kp; limited by max_yaw_rate_radps.
 PRESETS: dict[str, GainPreset] = {
     "p": GainPreset("p", xy=PidGains(kp=0.0135), yaw=PidGains(kp=0.7)),
     "pd": GainPreset("pd", xy=PidGains(kp=0.0195, kd=0.0025, tau_d_s=0.1),
                      yaw=PidGains(kp=1.0, kd=0.05, tau_d_s=0.1)),
-    "pid": GainPreset("pid", xy=PidGains(kp=0.0175, ki=0.0015, kd=0.0025, tau_d_s=0.1),
-                      yaw=PidGains(kp=0.9, ki=0.05, kd=0.05, tau_d_s=0.1)),
+    "pid": GainPreset("pid", xy=PidGains(kp=0.0175, ki=0.0003, kd=0.0025, tau_d_s=0.1),
+                      yaw=PidGains(kp=0.9, ki=0.02, kd=0.05, tau_d_s=0.1)),
 }

@@ -20,6 +20,11 @@ from services.detector.geometry import (
 )
 
 MIN_HOMOGRAPHY_MATCHES = 4  # a homography needs at least four correspondences (the paper)
+# Robust estimators for cv2.findHomography. MAGSAC++ (OpenCV's USAC) is the default: on a
+# 640x480 frame without the pad, plain RANSAC ran its full 2000 iterations on ~30 ORB matches
+# (42 ms, as long as the feature extraction) where MAGSAC++ stopped in 0.6 ms; with the pad both
+# take < 1 ms and agree on the inliers.
+ROBUST_METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC}
 
 
 @dataclass(frozen=True)
@@ -32,6 +37,7 @@ class DetectorParams:
         min_matches: fewest ratio-test matches to attempt a homography (at least 4 is used).
         min_inliers: fewest RANSAC inliers for a valid detection.
         ransac_reproj_px: RANSAC reprojection threshold [px].
+        robust_method: "magsac" (MAGSAC++, default) or "ransac" (the paper's plain RANSAC).
         max_features: most features per image (0: unlimited for SIFT, 1500 for ORB).
         limits: plausibility limits on the projected template quad.
     """
@@ -41,6 +47,7 @@ class DetectorParams:
     min_matches: int = 8
     min_inliers: int = 8
     ransac_reproj_px: float = 4.0
+    robust_method: str = "magsac"
     max_features: int = 0
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
 
@@ -104,6 +111,12 @@ class PadDetector:
 
     def __init__(self, template_image: np.ndarray, params: DetectorParams | None = None) -> None:
         self.params = params or DetectorParams()
+        if self.params.robust_method not in ROBUST_METHODS:
+            raise ValueError(
+                f"unknown robust_method {self.params.robust_method!r}; "
+                f"expected one of {tuple(ROBUST_METHODS)}"
+            )
+        self._robust_flag = ROBUST_METHODS[self.params.robust_method]
         gray = _to_gray(template_image)
         self.template_size_px: tuple[int, int] = (int(gray.shape[1]), int(gray.shape[0]))
         self._template_pts = template_points(*self.template_size_px)
@@ -131,7 +144,7 @@ class PadDetector:
         if n < self._min_matches:
             return Detection(False, f"only {n} matches (need {self._min_matches})", matches=n)
         H, mask = cv2.findHomography(  # noqa: N806 (the paper's H)
-            tpl_pts, scene_pts, cv2.RANSAC, self.params.ransac_reproj_px
+            tpl_pts, scene_pts, self._robust_flag, self.params.ransac_reproj_px
         )
         if H is None:
             return Detection(False, f"homography: none found from {n} matches", matches=n)

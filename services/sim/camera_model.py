@@ -257,9 +257,17 @@ class Renderer:
         self.width_px = width_px or int(round(2 * self.intrinsics.cx_px))
         self.height_px = height_px or int(round(2 * self.intrinsics.cy_px))
         self.pad_size_m = float(pad_size_m)
-        self._pad_levels = _mip_levels(pad_image)
+        self._pad_levels = [cv2.copyMakeBorder(t, 1, 1, 1, 1, cv2.BORDER_REPLICATE)
+                            for t in _mip_levels(pad_image)]
+        self._alpha_levels = [cv2.copyMakeBorder(np.ones(t.shape[:2], np.float32), 1, 1, 1, 1,
+                                                 cv2.BORDER_CONSTANT, value=0.0)
+                              for t in _mip_levels(pad_image)]
         self._ground_levels = _mip_levels(make_ground_tile(ground_seed))
         self._out = np.zeros((self.height_px, self.width_px, 3), np.uint8)
+        n_px = self.height_px * self.width_px
+        self._scratch_bgr = np.empty(n_px * 3, np.uint8)  # pad ROI views of these, no realloc
+        self._scratch_cover = np.empty(n_px, np.float32)
+        self._scratch_rest = np.empty(n_px, np.float32)
 
     def _texture_to_image(self, ground_to_image: np.ndarray, texture_to_ground: np.ndarray
                           ) -> np.ndarray:
@@ -293,21 +301,42 @@ class Renderer:
         m_per_px = GROUND_M_PER_PX * tex.shape[0] / self._ground_levels[0].shape[0]
         t2g = np.array([[0.0, m_per_px, 0.0], [m_per_px, 0.0, 0.0]])
         cv2.warpAffine(tex, self._texture_to_image(g2i, t2g), size, dst=self._out,
-                       flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP * 0,
+                       flags=cv2.INTER_LINEAR,
                        borderMode=cv2.BORDER_WRAP)
 
-        # Pad: texture pixel centre (c + 0.5, r + 0.5) / side spans the pad square.
-        pad_px_per_m = self._pad_levels[0].shape[1] / self.pad_size_m
+        # Pad, anti-aliased: the texture (with a 1 px replicated rim) and its coverage (1 inside,
+        # 0 on a 1 px rim, so bilinear sampling gives 0.5 exactly on the pad's edge) are warped
+        # into the pad's bounding box only and blended over the ground.
+        pad_px_per_m = (self._pad_levels[0].shape[1] - 2) / self.pad_size_m
         level = _pick_level(self._pad_levels, pad_px_per_m / image_px_per_m)
-        tex = self._pad_levels[level]
-        h_px, w_px = tex.shape[:2]
+        tex, alpha = self._pad_levels[level], self._alpha_levels[level]
+        h_px, w_px = tex.shape[0] - 2, tex.shape[1] - 2
         sx, sy = self.pad_size_m / w_px, self.pad_size_m / h_px  # [m / texture px]
         c, s = math.cos(pad_yaw_rad), math.sin(pad_yaw_rad)
         x_axis, y_axis = np.array([c, s]), np.array([-s, c])  # NE unit vectors
         half = self.pad_size_m / 2.0
-        origin = (np.asarray(pad_pos_ned[:2], float) + (0.5 * sx - half) * x_axis
-                  + (0.5 * sy - half) * y_axis)
-        t2g = np.column_stack([sx * x_axis, sy * y_axis, origin])
-        cv2.warpAffine(tex, self._texture_to_image(g2i, t2g), size, dst=self._out,
-                       flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+        # Rimmed texture pixel centre (c, r) -> pad-local ((c - 0.5) sx - half, ...) [m].
+        origin = (np.asarray(pad_pos_ned[:2], float) - (0.5 * sx + half) * x_axis
+                  - (0.5 * sy + half) * y_axis)
+        t2i = self._texture_to_image(g2i, np.column_stack([sx * x_axis, sy * y_axis, origin]))
+        rim = np.array([[0, 0], [w_px + 2, 0], [w_px + 2, h_px + 2], [0, h_px + 2]], float)
+        corners = rim @ t2i[:, :2].T + t2i[:, 2]
+        x0, y0 = np.maximum(np.floor(corners.min(axis=0)).astype(int) - 1, 0)
+        x1 = min(int(math.ceil(corners[:, 0].max())) + 2, self.width_px)
+        y1 = min(int(math.ceil(corners[:, 1].max())) + 2, self.height_px)
+        if x1 <= x0 or y1 <= y0:
+            return self._out  # pad wholly outside the image
+        w, h = x1 - x0, y1 - y0
+        t2roi = t2i.copy()
+        t2roi[:, 2] -= (x0, y0)
+        pad_roi = self._scratch_bgr[: h * w * 3].reshape(h, w, 3)
+        cover = self._scratch_cover[: h * w].reshape(h, w)
+        cover_rest = self._scratch_rest[: h * w].reshape(h, w)
+        cv2.warpAffine(tex, t2roi, (w, h), dst=pad_roi, flags=cv2.INTER_LINEAR,
+                       borderMode=cv2.BORDER_REPLICATE)
+        cv2.warpAffine(alpha, t2roi, (w, h), dst=cover, flags=cv2.INTER_LINEAR,
+                       borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        np.subtract(1.0, cover, out=cover_rest)
+        out_roi = self._out[y0:y1, x0:x1]
+        cv2.blendLinear(pad_roi, out_roi, cover, cover_rest, dst=out_roi)
         return self._out

@@ -1,0 +1,75 @@
+"""Gateway settings: the MAVLink link, identities, the setpoint stream and the mission."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from pydantic import Field, field_validator
+from pydantic_settings import SettingsConfigDict
+
+from services.gateway.mission import MissionConfig
+from services.runtime.settings import ServiceSettings
+
+MIN_SETPOINT_RATE_HZ = 10.0  # [Hz] PX4 needs a live stream (> 2 Hz); we keep a wide margin
+
+
+class GatewaySettings(ServiceSettings):
+    """Env ``PADLAND_GATEWAY_*`` (e.g. ``PADLAND_GATEWAY_MAVLINK_CONNECTION``), YAML ``gateway``.
+
+    ``mavlink_connection`` is a pymavlink connection string: ``udpin:0.0.0.0:14540`` (PX4 SITL's
+    offboard link), ``udpout:host:port``, ``tcp:host:port``, or a serial device ``/dev/ttyUSB0``
+    (at ``baud``; ``/dev/ttyUSB0,921600`` sets both).
+    """
+
+    model_config = SettingsConfigDict(env_prefix="PADLAND_GATEWAY_", extra="forbid")
+    section: ClassVar[str] = "gateway"
+
+    mavlink_connection: str = Field(default="udpin:0.0.0.0:14540", min_length=1)
+    baud: int = Field(default=921600, gt=0)
+    source_system: int = Field(default=1, ge=1, le=255)
+    source_component: int = Field(default=191, ge=1, le=255)  # MAV_COMP_ID_ONBOARD_COMPUTER
+    target_system: int = Field(default=1, ge=1, le=255)  # the autopilot's
+    target_component: int = Field(default=1, ge=1, le=255)  # MAV_COMP_ID_AUTOPILOT1
+    start_altitude_m: float = Field(default=4.0, gt=0.0, le=100.0)
+    setpoint_rate_hz: float = 20.0
+    setpoint_timeout_s: float = Field(default=0.5, gt=0.0)
+    command_ack_timeout_s: float = Field(default=1.0, gt=0.0)
+    command_max_tries: int = Field(default=5, ge=1, le=255)
+    arm_timeout_s: float = Field(default=10.0, gt=0.0)
+    takeoff_timeout_s: float = Field(default=30.0, gt=0.0)
+    offboard_timeout_s: float = Field(default=10.0, gt=0.0)
+    landing_timeout_s: float = Field(default=120.0, gt=0.0)
+    takeoff_tolerance_m: float = Field(default=0.5, ge=0.0)
+    auto_mission: bool = True
+
+    @field_validator("setpoint_rate_hz")
+    @classmethod
+    def _rate_keeps_offboard_alive(cls, value: float) -> float:
+        if not value >= MIN_SETPOINT_RATE_HZ or value > 1000.0:
+            raise ValueError(f"setpoint_rate_hz must be in [{MIN_SETPOINT_RATE_HZ:.0f}, 1000] "
+                             f"so PX4 keeps OFFBOARD, got {value!r}")
+        return value
+
+    def serial_device(self) -> tuple[str, int] | None:
+        """(device, baud) if the connection is a serial device, else None."""
+        text = self.mavlink_connection
+        if ":" in text.split(",")[0] and not text.startswith("/"):
+            return None
+        device, _, baud = text.partition(",")
+        return device, int(baud) if baud else self.baud
+
+    @field_validator("mavlink_connection")
+    @classmethod
+    def _serial_baud_is_number(cls, value: str) -> str:
+        device, sep, baud = value.partition(",")
+        if sep and not baud.isdigit():
+            raise ValueError(f"serial connection {value!r}: baud after ',' must be a number")
+        return value
+
+    def mission_config(self) -> MissionConfig:
+        """The mission core's configuration."""
+        return MissionConfig(
+            auto_mission=self.auto_mission, start_altitude_m=self.start_altitude_m,
+            takeoff_tolerance_m=self.takeoff_tolerance_m, arm_timeout_s=self.arm_timeout_s,
+            takeoff_timeout_s=self.takeoff_timeout_s, offboard_timeout_s=self.offboard_timeout_s,
+            landing_timeout_s=self.landing_timeout_s)

@@ -1,0 +1,106 @@
+"""The controller's PID: discrete equations by hand, limits, anti-windup, reset, varying dt."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from services.controller.pid import PRESETS, Pid, PidGains
+from tests.conftest import REPO
+
+
+def test_cores_do_not_import_zenoh() -> None:
+    code = ("import sys, services.controller.pid, services.controller.landing, "
+            "services.gateway.px4_protocol, services.gateway.mission, services.gateway.stream, "
+            "services.gateway.autopilot; "
+            "bad = [m for m in ('zenoh', 'pymavlink', 'services.runtime') if m in sys.modules]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
+
+
+def test_proportional_only() -> None:
+    pid = Pid(PidGains(kp=2.0), -100, 100)
+    assert pid.update(3.0, 0.1) == pytest.approx(6.0)
+    assert pid.update(-1.0, 0.1) == pytest.approx(-2.0)
+
+
+def test_trapezoidal_integral_by_hand() -> None:
+    pid = Pid(PidGains(kp=0.0, ki=2.0), -100, 100)
+    assert pid.update(1.0, 0.5) == 0.0  # first sample: no interval yet
+    # i1 = 0 + 2 * 0.1/2 * (3 + 1) = 0.4
+    assert pid.update(3.0, 0.1) == pytest.approx(0.4)
+    # i2 = 0.4 + 2 * 0.3/2 * (-1 + 3) = 1.0   (dt varies)
+    assert pid.update(-1.0, 0.3) == pytest.approx(1.0)
+
+
+def test_trapezoidal_derivative_pure_and_filtered_by_hand() -> None:
+    pure = Pid(PidGains(kp=0.0, kd=1.0, tau_d_s=0.0), -100, 100)
+    assert pure.update(0.0, 0.1) == 0.0
+    # d1 = -0 + 2*1/0.1 * (1 - 0) = 20 ; d2 = -20 + 2/0.1 * (1 - 1) = -20 (the z=-1 pole)
+    assert pure.update(1.0, 0.1) == pytest.approx(20.0)
+    assert pure.update(1.0, 0.1) == pytest.approx(-20.0)
+    filt = Pid(PidGains(kp=0.0, kd=1.0, tau_d_s=0.1), -100, 100)
+    filt.update(0.0, 0.05)
+    # a = (0.2 - 0.05)/(0.2 + 0.05) = 0.6, b = 2/(0.25) = 8
+    assert filt.update(1.0, 0.05) == pytest.approx(8.0)  # 0.6*0 + 8*1
+    assert filt.update(1.0, 0.05) == pytest.approx(4.8)  # 0.6*8 + 0
+    # varying dt: a = (0.2-0.1)/(0.3) = 1/3, b = 2/0.3
+    assert filt.update(2.0, 0.1) == pytest.approx(4.8 / 3 + 2 / 0.3)
+
+
+def test_full_pid_sum() -> None:
+    pid = Pid(PidGains(kp=1.0, ki=1.0, kd=0.5, tau_d_s=0.05), -100, 100)
+    pid.update(2.0, 0.1)
+    u = pid.update(4.0, 0.1)
+    i = 0.1 / 2 * (4 + 2)
+    d = 2 * 0.5 / (0.1 + 0.1) * (4 - 2)
+    assert u == pytest.approx(4.0 + i + d)
+
+
+def test_limits_and_antiwindup_recovery() -> None:
+    hard = Pid(PidGains(kp=0.1), -1.0, 1.0)
+    assert hard.update(20.0, 0.05) == 1.0 and hard.saturated
+    assert hard.update(-20.0, 0.05) == -1.0
+    pid = Pid(PidGains(kp=0.05, ki=1.0), -1.0, 1.0)
+    for _ in range(400):  # 20 s at e = 10: an unclamped integral would reach 200
+        u = pid.update(10.0, 0.05)
+    assert u == pytest.approx(1.0, abs=0.5)
+    assert pid.integral < 0.5 + 1.0 * 0.05 * 10  # stopped growing one step after the limit
+    i_sat = pid.integral
+    pid.update(10.0, 0.05)
+    assert pid.integral == pytest.approx(i_sat)
+    # error reverses: out of saturation at once, and negative within a few samples
+    outputs = [pid.update(-2.0, 0.05) for _ in range(20)]
+    assert outputs[0] < 1.0
+    assert outputs[-1] < 0.0
+
+
+def test_reset_forgets_everything() -> None:
+    pid = Pid(PidGains(kp=1.0, ki=1.0, kd=1.0), -10, 10)
+    pid.update(1.0, 0.1)
+    pid.update(2.0, 0.1)
+    pid.reset()
+    assert (pid.integral, pid.derivative, pid.output, pid.primed) == (0.0, 0.0, 0.0, False)
+    assert pid.update(3.0, 123.0) == pytest.approx(3.0)  # no D kick, no I step after reset
+
+
+def test_bad_inputs_raise() -> None:
+    pid = Pid(PidGains(kp=1.0), -1, 1)
+    pid.update(0.0, 0.1)
+    with pytest.raises(ValueError):
+        pid.update(1.0, 0.0)
+    with pytest.raises(ValueError):
+        pid.update(float("nan"), 0.1)
+    with pytest.raises(ValueError):
+        Pid(PidGains(kp=1.0), 1, -1)
+    with pytest.raises(ValueError):
+        PidGains(kp=-1.0)
+
+
+def test_presets_are_the_papers_three() -> None:
+    assert set(PRESETS) == {"p", "pd", "pid"}
+    assert PRESETS["p"].xy.ki == 0 and PRESETS["p"].xy.kd == 0
+    assert PRESETS["pd"].xy.kd > 0 and PRESETS["pd"].xy.ki == 0
+    assert PRESETS["pid"].xy.ki > 0 and PRESETS["pid"].xy.kd > 0

@@ -1,0 +1,132 @@
+"""The mission state machine on scripted autopilot observations and command results."""
+
+from __future__ import annotations
+
+from schemas import FlightMode, GatewayPhase, LandedState
+from services.gateway import px4_protocol as px4
+from services.gateway.mission import Mission, MissionConfig
+from services.gateway.px4_protocol import CommandOutcome, CommandResult
+
+P = GatewayPhase
+HOME_AMSL_M = 488.0
+
+
+def ok(cmd: int) -> CommandOutcome:
+    return CommandOutcome(cmd, CommandResult.ACCEPTED, 1)
+
+
+def commands(reqs) -> list[int]:
+    return [r.command for r in reqs]
+
+
+def to_ready(m: Mission, t: float = 0.0) -> None:
+    assert m.step(t) == [] and m.phase is P.CONNECTING
+    m.observe_heartbeat(FlightMode.AUTO_LOITER, armed=False)
+    m.observe_landed_state(LandedState.ON_GROUND)
+    m.observe_height(0.0)
+    assert m.step(t) == [] and m.phase is P.READY
+
+
+def test_full_auto_sequence() -> None:
+    m = Mission(MissionConfig(start_altitude_m=4.0))
+    to_ready(m)
+    assert m.step(0.1) == []  # no home yet: keep streaming, do not arm
+    m.observe_home(HOME_AMSL_M)
+    assert commands(m.step(0.2)) == [px4.MAV_CMD_COMPONENT_ARM_DISARM]
+    assert m.phase is P.ARMING
+    m.on_command_outcome(ok(px4.MAV_CMD_COMPONENT_ARM_DISARM))
+    assert m.step(0.3) == []  # accepted but the heartbeat does not say armed yet
+    m.observe_heartbeat(FlightMode.AUTO_LOITER, armed=True)
+    (takeoff,) = m.step(0.4)
+    assert takeoff.command == px4.MAV_CMD_NAV_TAKEOFF and m.phase is P.TAKEOFF
+    assert takeoff.params[6] == HOME_AMSL_M + 4.0  # AMSL
+    m.on_command_outcome(ok(px4.MAV_CMD_NAV_TAKEOFF))
+    m.observe_heartbeat(FlightMode.AUTO_TAKEOFF, armed=True)
+    m.observe_height(2.0)
+    assert m.step(2.0) == []
+    m.observe_heartbeat(FlightMode.AUTO_LOITER, armed=True)
+    assert m.step(3.0) == []  # loiter, but not at altitude
+    m.observe_height(3.8)
+    (mode,) = m.step(4.0)
+    assert mode.command == px4.MAV_CMD_DO_SET_MODE and mode.params[:2] == (1.0, 6.0)
+    assert m.step(4.1) == []  # requested once
+    m.on_command_outcome(ok(px4.MAV_CMD_DO_SET_MODE))
+    m.observe_heartbeat(FlightMode.OFFBOARD, armed=True)
+    m.step(4.5)
+    assert m.phase is P.OFFBOARD
+    m.request_land()
+    assert commands(m.step(10.0)) == [px4.MAV_CMD_NAV_LAND] and m.phase is P.LANDING
+    m.observe_heartbeat(FlightMode.AUTO_LAND, armed=True)
+    m.observe_landed_state(LandedState.ON_GROUND)
+    m.step(20.0)
+    assert m.phase is P.LANDING  # touchdown, not yet disarmed
+    m.observe_heartbeat(FlightMode.AUTO_LAND, armed=False)
+    m.step(22.0)
+    assert m.phase is P.LANDED
+    log = m.take_transitions()
+    assert [t.new for t in log if t.new != t.old] == [
+        P.READY, P.ARMING, P.TAKEOFF, P.OFFBOARD, P.LANDING, P.LANDED]
+    assert any("touchdown" in t.reason for t in log)
+
+
+def test_denied_arm_fails() -> None:
+    m = Mission(MissionConfig())
+    to_ready(m)
+    m.observe_home(HOME_AMSL_M)
+    m.step(0.0)
+    m.on_command_outcome(CommandOutcome(px4.MAV_CMD_COMPONENT_ARM_DISARM,
+                                        CommandResult.DENIED, 1))
+    assert m.step(0.1) == [] and m.phase is P.FAILED
+    assert "DENIED" in m.take_transitions()[-1].reason
+    assert m.step(100.0) == [] and m.phase is P.FAILED  # terminal
+
+
+def test_timed_out_takeoff_and_timeouts() -> None:
+    m = Mission(MissionConfig(arm_timeout_s=5.0))
+    to_ready(m)
+    m.observe_home(HOME_AMSL_M)
+    m.step(0.0)
+    m.step(5.1)
+    assert m.phase is P.FAILED and "not armed" in m.take_transitions()[-1].reason
+    m = Mission(MissionConfig(takeoff_timeout_s=30.0))
+    to_ready(m)
+    m.observe_home(HOME_AMSL_M)
+    m.observe_heartbeat(FlightMode.AUTO_LOITER, armed=True)
+    assert commands(m.step(0.0)) == [px4.MAV_CMD_NAV_TAKEOFF]  # already armed
+    m.on_command_outcome(CommandOutcome(px4.MAV_CMD_NAV_TAKEOFF, CommandResult.TIMED_OUT, 5))
+    m.step(5.0)
+    assert m.phase is P.FAILED and "TIMED_OUT" in m.take_transitions()[-1].reason
+
+
+def test_leaving_offboard() -> None:
+    def in_offboard(auto: bool) -> Mission:
+        m = Mission(MissionConfig(auto_mission=auto))
+        to_ready(m)
+        m.observe_heartbeat(FlightMode.OFFBOARD, armed=True)
+        m.phase = P.OFFBOARD  # reached as in test_full_auto_sequence
+        return m
+
+    m = in_offboard(auto=True)
+    m.observe_heartbeat(FlightMode.POSCTL, armed=True)
+    m.step(1.0)
+    assert m.phase is P.FAILED
+    m = in_offboard(auto=True)
+    m.observe_heartbeat(FlightMode.AUTO_LAND, armed=True)
+    m.step(1.0)
+    assert m.phase is P.LANDING  # e.g. a pilot or failsafe chose land: follow it
+    m = in_offboard(auto=False)
+    m.observe_heartbeat(FlightMode.POSCTL, armed=True)
+    m.step(1.0)
+    assert m.phase is P.READY
+
+
+def test_manual_mission_never_arms() -> None:
+    m = Mission(MissionConfig(auto_mission=False))
+    to_ready(m)
+    m.observe_home(HOME_AMSL_M)
+    assert all(m.step(t) == [] for t in (1.0, 100.0)) and m.phase is P.READY
+    m.request_land()  # ignored outside offboard
+    m.observe_heartbeat(FlightMode.OFFBOARD, armed=True)
+    assert m.step(101.0) == [] and m.phase is P.OFFBOARD
+    m.request_land()
+    assert commands(m.step(102.0)) == [px4.MAV_CMD_NAV_LAND]

@@ -1,0 +1,145 @@
+"""PX4 protocol core: modes, setpoint fields, command retries, the stream policy, the filter."""
+
+from __future__ import annotations
+
+import math
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import pytest  # noqa: E402
+from pymavlink.dialects.v20 import common as mav  # noqa: E402
+
+from schemas import FlightMode, Header, LandedState, Setpoint, SetpointMode  # noqa: E402
+from services.gateway import px4_protocol as px4  # noqa: E402
+from services.gateway.autopilot import AutopilotView  # noqa: E402
+from services.gateway.px4_protocol import CommandResult, CommandSender  # noqa: E402
+from services.gateway.stream import SetpointStream  # noqa: E402
+
+R = CommandResult
+
+
+def sp(stamp_ns: int, mode: SetpointMode = SetpointMode.TRACK, vx: float = 0.5) -> Setpoint:
+    return Setpoint(header=Header(vehicle="t", stamp_ns=stamp_ns), mode=mode, vx_body_mps=vx,
+                    vy_body_mps=-0.25, vz_body_mps=0.1, yaw_rate_radps=0.2)
+
+
+def test_custom_mode_decode_and_encode() -> None:
+    assert px4.decode_custom_mode(0x00060000) is FlightMode.OFFBOARD
+    assert px4.decode_custom_mode(0x06040000) is FlightMode.AUTO_LAND
+    assert px4.decode_custom_mode(0x03040000) is FlightMode.AUTO_LOITER
+    assert px4.decode_custom_mode(0x02040000) is FlightMode.AUTO_TAKEOFF
+    assert px4.decode_custom_mode(0x00030000) is FlightMode.POSCTL
+    assert px4.decode_custom_mode(0x00630000) is FlightMode.UNKNOWN
+    assert px4.encode_custom_mode(4, 6) == 0x06040000
+    assert px4.encode_custom_mode(px4.Px4MainMode.OFFBOARD) == 0x00060000
+    assert px4.decode_landed_state(1) is LandedState.ON_GROUND
+    assert px4.decode_landed_state(99) is LandedState.UNDEFINED
+    assert px4.is_armed(128 | 1) and not px4.is_armed(1)
+
+
+def test_setpoint_target_fields_mask_frame_and_time_boot_ms() -> None:
+    t = px4.setpoint_target(sp(12_345_678_901))
+    assert t.type_mask == 0x05C7 == 1479 and t.coordinate_frame == 8
+    assert (t.vx, t.vy, t.vz, t.yaw_rate) == (0.5, -0.25, 0.1, 0.2)
+    assert t.time_boot_ms == 12_345
+    # wrap at 2**32 ms (49.7 days of stamps)
+    assert px4.time_boot_ms((2**32 + 5) * 1_000_000 + 999_999) == 5
+    hold = px4.setpoint_target(sp(7_000_000, SetpointMode.HOLD))
+    land = px4.setpoint_target(sp(7_000_000, SetpointMode.LAND))
+    for z in (hold, land, px4.hold_target(7)):
+        assert (z.vx, z.vy, z.vz, z.yaw_rate, z.time_boot_ms) == (0, 0, 0, 0, 7)
+        assert z.type_mask == 0x05C7
+
+
+def test_command_params() -> None:
+    assert px4.arm_params()[0] == 1.0 and px4.arm_params(False)[0] == 0.0
+    p = px4.takeoff_params(492.5)
+    assert p[6] == 492.5 and all(math.isnan(p[i]) for i in (0, 3, 4, 5))
+    assert px4.offboard_params()[:2] == (1.0, 6.0)
+    assert all(math.isnan(v) for v in px4.land_params())
+
+
+def test_command_sender_retries_with_confirmation_then_times_out() -> None:
+    s = CommandSender(ack_timeout_s=1.0, max_tries=3)
+    s.send(400, px4.arm_params(), now_s=0.0)
+    first = s.due(0.0)
+    assert [(c.command, c.confirmation) for c in first] == [(400, 0)]
+    assert s.due(0.5) == []
+    assert [c.confirmation for c in s.due(1.0)] == [1]
+    assert [c.confirmation for c in s.due(2.1)] == [2]
+    assert s.due(2.5) == [] and s.take_finished() == []
+    assert s.due(3.2) == []
+    (out,) = s.take_finished()
+    assert out.result is R.TIMED_OUT and out.tries == 3 and not out.result.ok
+    assert (s.sent, s.retried) == (3, 2) and not s.pending(400)
+
+
+@pytest.mark.parametrize("result", [R.ACCEPTED, R.DENIED, R.FAILED, R.UNSUPPORTED])
+def test_command_sender_final_acks(result: CommandResult) -> None:
+    s = CommandSender()
+    s.send(22, px4.takeoff_params(10.0), 0.0)
+    s.due(0.0)
+    assert s.on_ack(22, int(result), 0.1) is not None
+    (out,) = s.take_finished()
+    assert out.result is result and out.tries == 1 and out.result.ok == (result is R.ACCEPTED)
+    assert s.due(5.0) == []  # no more retries
+    assert s.on_ack(22, 0, 5.1) is None  # late duplicate ignored
+
+
+def test_command_sender_in_progress_and_temporarily_rejected() -> None:
+    s = CommandSender(ack_timeout_s=1.0, max_tries=3)
+    s.send(22, px4.takeoff_params(10.0), 0.0)
+    s.due(0.0)
+    assert s.on_ack(22, int(R.IN_PROGRESS), 0.2) is None
+    assert s.due(1.5) == []  # no resend while in progress
+    s.on_ack(22, int(R.ACCEPTED), 1.8)
+    assert s.take_finished()[0].result is R.ACCEPTED
+    s.send(400, px4.arm_params(), 0.0)
+    s.due(0.0)
+    s.on_ack(400, int(R.TEMPORARILY_REJECTED), 0.1)
+    assert [c.confirmation for c in s.due(1.0)] == [1]  # retried
+    s.on_ack(400, int(R.TEMPORARILY_REJECTED), 1.1)
+    s.due(2.0)
+    s.on_ack(400, int(R.TEMPORARILY_REJECTED), 2.1)
+    s.due(3.0)
+    assert s.take_finished()[0].result is R.TEMPORARILY_REJECTED
+
+
+def test_stream_repeats_fresh_and_holds_stale_with_old_time_boot_ms() -> None:
+    st = SetpointStream(rate_hz=20.0, timeout_s=0.5)
+    first = st.due(0.0, clock_now_ns=0)
+    assert first is not None and first.hold and first.target.time_boot_ms == 0
+    assert st.due(0.01, 0) is None
+    target = st.on_setpoint(sp(1_000_000_000), now_s=0.02)
+    assert target.time_boot_ms == 1000 and target.vx == 0.5
+    assert st.due(0.05, 1_100_000_000) is None  # period restarted by the forward
+    rep = st.due(0.07, 1_100_000_000)
+    assert rep is not None and not rep.hold and rep.target == target
+    stale = st.due(0.2, 1_600_000_000)  # 0.6 s after the stamp by the bus clock
+    assert stale is not None and stale.hold
+    assert stale.target.time_boot_ms == 1000 and stale.target.vx == 0.0
+
+
+def test_autopilot_view_filters_components() -> None:
+    v = AutopilotView()
+
+    def from_(msg, system: int, component: int):
+        msg._header = mav.MAVLink_header(msg.id, srcSystem=system, srcComponent=component)
+        return msg
+
+    hb = mav.MAVLink_heartbeat_message(2, 12, 129, 0x00060000, 4, 3)
+    assert v.accept(from_(hb, 1, 1)) == "HEARTBEAT"
+    assert v.flight_mode is FlightMode.OFFBOARD and v.armed
+    camera = mav.MAVLink_heartbeat_message(30, 8, 0, 0, 4, 3)
+    assert v.accept(from_(camera, 1, 100)) is None  # another component
+    gcs_px4 = mav.MAVLink_heartbeat_message(6, 12, 0, 0, 4, 3)
+    assert v.accept(from_(gcs_px4, 255, 1)) is None  # another system
+    not_px4 = mav.MAVLink_heartbeat_message(2, 3, 0, 0x00040000, 4, 3)
+    assert v.accept(from_(not_px4, 1, 1)) is None and v.flight_mode is FlightMode.OFFBOARD
+    pos = mav.MAVLink_local_position_ned_message(1234, 1.0, 2.0, -3.5, 0.1, 0.2, 0.3)
+    assert v.accept(from_(pos, 1, 1)) == "LOCAL_POSITION_NED" and v.height_m == 3.5
+    ack_other = mav.MAVLink_command_ack_message(400, 0, 0, 0, 1, 190)
+    assert v.accept(from_(ack_other, 1, 1)) is None
+    ack = mav.MAVLink_command_ack_message(400, 0, 0, 0, 1, 191)
+    assert v.accept(from_(ack, 1, 1)) == "COMMAND_ACK"

@@ -1,0 +1,262 @@
+"""The PX4 stand-in as a pure object: modes, ACKs, offboard rules, takeoff, land, auto-disarm."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from schemas import FlightMode, LandedState
+from services.sim.camera_model import make_intrinsics
+from services.sim.dynamics import Dynamics, DynamicsParams, VehicleState
+from services.sim.px4 import Px4Params, Px4StandIn, custom_mode
+
+NAN = math.nan
+GCS = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)  # the gateway's identity
+VEL_YAWRATE = 0x05C7
+YAWRATE_ONLY = 0b111 | 0b111 << 3 | 0b111 << 6 | 1024  # ignores position, velocity, accel, yaw
+
+
+def _rx(msg):
+    """Pack and re-parse a message so it carries the sender's ids, like one off the wire."""
+    buf = msg.pack(GCS)
+    return mavlink.MAVLink(None).parse_buffer(buf)[0]
+
+
+def command(cmd: int, *params: float, confirmation: int = 0):
+    p = [*params, *([NAN] * (7 - len(params)))]
+    return _rx(GCS.command_long_encode(1, 1, cmd, confirmation, *p))
+
+
+def setpoint(t_ms: int, vx: float = 0.0, vy: float = 0.0, vz: float = 0.0, yaw_rate: float = 0.0,
+             mask: int = VEL_YAWRATE, frame: int = mavlink.MAV_FRAME_BODY_NED):
+    return _rx(GCS.set_position_target_local_ned_encode(
+        t_ms, 1, 1, frame, mask, 0, 0, 0, vx, vy, vz, 0, 0, 0, 0, yaw_rate))
+
+
+class Flight:
+    """A stand-in and a sim clock stepping in 50 ms frames."""
+
+    def __init__(self, params: Px4Params | None = None, yaw_rad: float = 0.0) -> None:
+        self.px4 = Px4StandIn(Dynamics(DynamicsParams(), VehicleState(yaw_rad=yaw_rad)), params)
+        self.t_s = 0.0
+        self.k = 0
+
+    def send(self, msg) -> list:
+        return self.px4.handle(msg, self.t_s)
+
+    def result(self, msg) -> int:
+        replies = self.send(msg)
+        acks = [r for r in replies if r.get_type() == "COMMAND_ACK"]
+        assert len(acks) == 1 and acks[0].command == msg.command
+        return acks[0].result
+
+    def run(self, duration_s: float, stream: bool = False, until=None, **sp) -> list:
+        """Advance in frames (optionally streaming a setpoint each frame); returns streams."""
+        out = []
+        end = self.t_s + duration_s
+        while self.t_s < end - 1e-9:
+            self.k += 1
+            self.t_s = self.k * 0.05
+            self.px4.advance_to(self.t_s)
+            out += self.px4.due(self.t_s)
+            if stream:
+                self.send(setpoint(int(round(self.t_s * 1000)), **sp))
+            if until is not None and until(self):
+                break
+        return out
+
+    @property
+    def z(self) -> float:
+        return float(self.px4.dynamics.state.position_ned_m[2])
+
+    def airborne(self, alt_m: float = 3.0) -> None:
+        assert self.result(command(400, 1)) == mavlink.MAV_RESULT_ACCEPTED
+        assert self.result(command(22, *[NAN] * 6, 488.0 + alt_m)) == mavlink.MAV_RESULT_ACCEPTED
+        self.run(20, until=lambda f: f.px4.flight_mode is FlightMode.AUTO_LOITER)
+
+
+def test_heartbeat_custom_mode_encodings() -> None:
+    assert custom_mode(6, 0) == 0x00060000
+    assert custom_mode(4, 6) == 0x06040000
+    assert custom_mode(4, 3) == 0x03040000
+    f = Flight()
+    hb = f.px4.heartbeat()
+    assert (hb.type, hb.autopilot) == (2, 12)
+    assert hb.custom_mode == 0x03040000 and hb.base_mode == 1 and hb.system_status == 3
+    f.airborne()
+    f.run(0.1, stream=True)
+    assert f.result(command(176, 1, 6)) == mavlink.MAV_RESULT_ACCEPTED
+    hb = f.px4.heartbeat()
+    assert hb.custom_mode == 0x00060000 and hb.base_mode == 1 | 128 and hb.system_status == 4
+    f.result(command(21))
+    assert f.px4.heartbeat().custom_mode == 0x06040000
+
+
+@pytest.mark.parametrize("cmd", [400, 22, 21, 176, 511, 512, 520, 31000, 12345, 246])
+def test_every_command_gets_one_ack_even_with_nan_params(cmd: int) -> None:
+    f = Flight()
+    replies = f.send(command(cmd))  # all params NaN
+    acks = [r for r in replies if r.get_type() == "COMMAND_ACK"]
+    assert len(acks) == 1
+    assert acks[0].command == cmd
+    assert (acks[0].target_system, acks[0].target_component) == (1, 191)
+    if cmd in (31000, 12345, 246):
+        assert acks[0].result == mavlink.MAV_RESULT_UNSUPPORTED
+    acks[0].pack(f.px4.mav)  # every reply is a packable message
+
+
+def test_commands_for_other_systems_are_ignored() -> None:
+    f = Flight()
+    assert f.send(_rx(GCS.command_long_encode(7, 1, 400, 0, 1, *[NAN] * 6))) == []
+    assert not f.px4.armed
+
+
+def test_arm_rules_and_repeated_commands() -> None:
+    f = Flight()
+    assert f.result(command(400, 1)) == mavlink.MAV_RESULT_ACCEPTED
+    # A retry (confirmation 1) after a lost ACK: already armed, ACCEPTED again.
+    assert f.result(command(400, 1, confirmation=1)) == mavlink.MAV_RESULT_ACCEPTED
+    assert f.px4.armed
+    f.result(command(22, *[NAN] * 6, 491.0))
+    f.run(20, until=lambda f: f.px4.flight_mode is FlightMode.AUTO_LOITER)
+    assert f.result(command(400, 0)) == mavlink.MAV_RESULT_DENIED  # no disarm in the air
+    assert f.px4.armed
+    assert f.result(command(400, 0, 21196)) == mavlink.MAV_RESULT_ACCEPTED  # forced
+    assert not f.px4.armed
+    f.run(2.0)
+    assert f.px4.dynamics.state.on_ground  # it fell
+
+
+def test_offboard_needs_a_fresh_setpoint_stream() -> None:
+    f = Flight()
+    f.airborne()
+    assert f.result(command(176, 1, 6)) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    f.send(setpoint(int(f.t_s * 1000)))
+    f.run(1.2)  # the only setpoint is now older than COM_OF_LOSS_T
+    assert f.result(command(176, 1, 6)) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    f.run(0.3, stream=True)
+    assert f.result(command(176, 1, 6)) == mavlink.MAV_RESULT_ACCEPTED
+    assert f.px4.flight_mode is FlightMode.OFFBOARD
+    assert f.result(command(176, 1, 6, confirmation=1)) == mavlink.MAV_RESULT_ACCEPTED
+    assert f.result(command(176, 0, 6)) == mavlink.MAV_RESULT_DENIED  # custom mode flag missing
+
+
+def test_yaw_rate_only_and_unsupported_frame_setpoints_do_not_count() -> None:
+    f = Flight()
+    f.airborne()
+    f.run(0.5, stream=True, mask=YAWRATE_ONLY, yaw_rate=0.3)
+    f.run(0.5, stream=True, frame=mavlink.MAV_FRAME_GLOBAL)
+    assert f.result(command(176, 1, 6)) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert f.px4.counters["setpoints_dropped"] == 20
+    assert f.px4.last_setpoint_time_boot_ms == int(round(f.t_s * 1000))  # still recorded
+
+
+def test_offboard_follows_body_velocity_then_fails_over_to_loiter() -> None:
+    f = Flight(yaw_rad=math.pi / 2)  # facing east
+    f.airborne()
+    f.run(0.2, stream=True)
+    assert f.result(command(176, 1, 6)) == mavlink.MAV_RESULT_ACCEPTED
+    f.run(3.0, stream=True, vx=1.0)
+    v = f.px4.dynamics.state.velocity_ned_mps
+    assert v[1] == pytest.approx(1.0, abs=0.05) and abs(v[0]) < 0.05  # forward = east
+    assert f.px4.flight_mode is FlightMode.OFFBOARD
+    f.run(0.95)
+    assert f.px4.flight_mode is FlightMode.OFFBOARD
+    f.run(0.2)
+    assert f.px4.flight_mode is FlightMode.AUTO_LOITER
+    f.run(5.0)
+    assert np.linalg.norm(f.px4.dynamics.state.velocity_ned_mps) < 0.05  # holding
+
+
+def test_takeoff_climbs_to_the_amsl_target_then_loiters() -> None:
+    f = Flight()
+    assert f.result(command(22, *[NAN] * 6, 490.0)) == mavlink.MAV_RESULT_DENIED  # disarmed
+    f.result(command(400, 1))
+    assert f.result(command(22, *[NAN] * 6, 4.0)) == mavlink.MAV_RESULT_DENIED  # relative alt
+    assert f.result(command(22, *[NAN] * 6, 492.0)) == mavlink.MAV_RESULT_ACCEPTED
+    assert f.px4.flight_mode is FlightMode.AUTO_TAKEOFF
+    f.run(1.0)
+    assert f.px4.landed_state is LandedState.TAKEOFF
+    assert f.px4.dynamics.state.velocity_ned_mps[2] == pytest.approx(-1.5, abs=0.2)
+    f.run(20, until=lambda f: f.px4.flight_mode is not FlightMode.AUTO_TAKEOFF)
+    assert f.px4.flight_mode is FlightMode.AUTO_LOITER
+    assert f.z == pytest.approx(-4.0, abs=0.1)
+    assert f.px4.landed_state is LandedState.IN_AIR
+    f.run(3.0)
+    assert f.z == pytest.approx(-4.0, abs=0.05)
+    assert np.linalg.norm(f.px4.dynamics.state.position_ned_m[:2]) < 0.01
+
+
+def test_default_takeoff_altitude_when_nan() -> None:
+    f = Flight()
+    f.result(command(400, 1))
+    f.result(command(22))
+    f.run(20, until=lambda f: f.px4.flight_mode is FlightMode.AUTO_LOITER)
+    assert f.z == pytest.approx(-2.5, abs=0.1)
+
+
+def test_land_descends_touches_down_and_disarms_two_seconds_later() -> None:
+    f = Flight()
+    f.airborne(3.0)
+    xy = f.px4.dynamics.state.position_ned_m[:2].copy()
+    assert f.result(command(21)) == mavlink.MAV_RESULT_ACCEPTED
+    assert f.px4.flight_mode is FlightMode.AUTO_LAND
+    f.run(1.5)
+    assert f.px4.landed_state is LandedState.LANDING
+    assert f.px4.dynamics.state.velocity_ned_mps[2] == pytest.approx(0.7, abs=0.05)
+    f.run(10, until=lambda f: f.px4.dynamics.state.on_ground)
+    touchdown_s = f.t_s
+    assert f.px4.landed_state is LandedState.ON_GROUND
+    assert np.linalg.norm(f.px4.dynamics.state.position_ned_m[:2] - xy) < 0.05
+    f.run(1.8)
+    assert f.px4.armed
+    f.run(5, until=lambda f: not f.px4.armed)
+    assert not f.px4.armed
+    assert f.t_s - touchdown_s == pytest.approx(2.0, abs=0.11)
+    hb = f.px4.heartbeat()
+    assert hb.base_mode & 128 == 0 and hb.system_status == 3
+
+
+def test_streams_rates_stamps_and_contents() -> None:
+    f = Flight()
+    first = f.px4.due(0.0)
+    assert {m.get_type() for m in first} >= {"HEARTBEAT", "HOME_POSITION", "SYS_STATUS",
+                                            "EXTENDED_SYS_STATE", "LOCAL_POSITION_NED"}
+    out = first + f.run(4.0)
+    count = {t: sum(m.get_type() == t for m in out) for t in
+             ("HEARTBEAT", "HOME_POSITION", "SYS_STATUS", "EXTENDED_SYS_STATE",
+              "LOCAL_POSITION_NED", "ATTITUDE")}
+    assert count["HEARTBEAT"] == 5 and count["HOME_POSITION"] == 3
+    assert count["SYS_STATUS"] == 21 and count["EXTENDED_SYS_STATE"] == 21
+    assert count["LOCAL_POSITION_NED"] == 81  # limited to the 20 Hz frame rate
+    for m in out:
+        m.pack(f.px4.mav)
+    lp = [m for m in out if m.get_type() == "LOCAL_POSITION_NED"]
+    assert [m.time_boot_ms for m in lp] == [50 * i for i in range(81)]
+    sys_status = next(m for m in out if m.get_type() == "SYS_STATUS")
+    gps = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    assert sys_status.onboard_control_sensors_present & gps
+    assert sys_status.onboard_control_sensors_health & gps
+    home = next(m for m in out if m.get_type() == "HOME_POSITION")
+    assert home.altitude == 488000
+    ext = next(m for m in out if m.get_type() == "EXTENDED_SYS_STATE")
+    assert ext.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_request_message_and_interval() -> None:
+    f = Flight()
+    f.run(0.5)
+    replies = f.send(command(512, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED))
+    assert [r.get_type() for r in replies] == ["COMMAND_ACK", "LOCAL_POSITION_NED"]
+    assert replies[1].time_boot_ms == 500
+    assert f.result(command(511, mavlink.MAVLINK_MSG_ID_SYS_STATUS, -1)) == 0
+    assert not any(m.get_type() == "SYS_STATUS" for m in f.run(1.0))
+    assert f.result(command(512, 99999)) == mavlink.MAV_RESULT_DENIED
+
+
+def test_intrinsics_default_matches_gazebo_camera() -> None:
+    k = make_intrinsics()
+    assert k.fx_px == pytest.approx(320 / math.tan(1.0))

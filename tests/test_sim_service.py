@@ -1,0 +1,146 @@
+"""The sim as a process over Zenoh: frames, truth, lockstep on MAVLink, bad input, bad pad."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from schemas import Clock, Frame, GroundTruth, ServiceStatus, keys
+from tests.conftest import REPO, free_port
+
+NAN = math.nan
+PERIOD_MS = 50
+WAIT_S = 30.0
+
+
+@pytest.fixture
+def client(monkeypatch):
+    """A gateway-like MAVLink endpoint listening where the sim sends (udpin on a free port)."""
+    monkeypatch.setenv("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    port = free_port(socket.SOCK_DGRAM)
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1,
+                                      source_component=191, dialect="common")
+    conn.sim_connection = f"udpout:127.0.0.1:{port}"
+    try:
+        yield conn
+    finally:
+        conn.close()
+
+
+def start_sim(services, client, **env: str):
+    return services("sim", PADLAND_SIM_MAVLINK_CONNECTION=client.sim_connection,
+                    PADLAND_SIM_CAMERA_WIDTH_PX="320", PADLAND_SIM_CAMERA_HEIGHT_PX="240",
+                    PADLAND_SIM_LOCKSTEP_TIMEOUT_S="60", **env)
+
+
+def recv(client, predicate, timeout_s: float = WAIT_S):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = client.recv_match(blocking=True, timeout=0.05)
+        if msg is not None and predicate(msg):
+            return msg
+    pytest.fail("timed out waiting for a MAVLink message from the sim")
+
+
+def sim_time_ms(client) -> int:
+    """Ask the sim for LOCAL_POSITION_NED now (REQUEST_MESSAGE) and return its time_boot_ms."""
+    client.mav.command_long_send(1, 1, 512, 0, 32, *[NAN] * 6)
+    recv(client, lambda m: m.get_type() == "COMMAND_ACK" and m.command == 512)
+    return recv(client, lambda m: m.get_type() == "LOCAL_POSITION_NED").time_boot_ms
+
+
+def send_setpoint(client, time_boot_ms: int) -> None:
+    client.mav.set_position_target_local_ned_send(
+        time_boot_ms % 2**32, 1, 1, 8, 0x05C7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def test_frames_and_ground_truth_share_stamps(services, recorders, client) -> None:
+    frames = recorders.record(keys.FRAME, Frame)
+    truths = recorders.record(keys.GROUND_TRUTH, GroundTruth)
+    clocks = recorders.record(keys.SIM_CLOCK, Clock)
+    start_sim(services, client, PADLAND_SIM_PAD_YAW_RAD="0.3", PADLAND_SIM_VEHICLE_YAW_RAD="0.0")
+    got = frames.wait_count(4)
+    stamps = [f.header.stamp_ns for f in got]
+    assert all(b - a == PERIOD_MS * 1_000_000 for a, b in zip(stamps, stamps[1:], strict=False))
+    assert all((f.width_px, f.height_px) == (320, 240) and f.image().shape == (240, 320, 3)
+               for f in got)
+    assert all(f.header.source_wall_ns > 0 for f in got)
+    by_stamp = truths.wait_for(
+        lambda m: {t.header.stamp_ns: t for t in m} if set(stamps) <= {
+            t.header.stamp_ns for t in m} else None)
+    truth = by_stamp[stamps[0]]
+    assert truth.on_ground and not truth.armed and truth.height_agl_m == 0.0
+    assert truth.pad_corners_px is not None  # (out of view from 5 cm, but in front)
+    assert truth.header.source_wall_ns == got[0].header.source_wall_ns
+    assert truth.pad_theta_rad == pytest.approx(0.3, abs=1e-6)
+    clocks.wait_for(lambda m: set(stamps) <= {c.header.stamp_ns for c in m})
+
+
+def test_lockstep_advances_one_period_per_answered_frame(services, recorders, client) -> None:
+    frames = recorders.record(keys.FRAME, Frame)
+    status = recorders.record(keys.status_key(recorders.vehicle, "sim"), ServiceStatus)
+    start_sim(services, client)
+    recv(client, lambda m: m.get_type() == "HEARTBEAT" and m.autopilot == 12
+         and m.get_srcComponent() == 1)
+
+    # Garbage on the sim's MAVLink port: dropped, counted, and the sim keeps answering.
+    sim_addr = next(iter(client.clients))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+        for _ in range(5):
+            raw.sendto(os.urandom(80), sim_addr)
+        raw.sendto(b"\xfd\x09\x00\x00\x00\x01\x01\x00\x00\x00garbage", sim_addr)
+    sim_time_ms(client)
+
+    send_setpoint(client, 2**32 - 1)  # the first setpoint engages lockstep; it answers no frame
+    waiting = status.wait_for(lambda m: next((s.detail["lockstep_waiting_ms"] for s in m
+                                             if s.detail.get("lockstep_waiting_ms", -1) >= 0),
+                                            None))
+    for _ in range(4):
+        assert sim_time_ms(client) == waiting
+        send_setpoint(client, waiting - PERIOD_MS)  # an older frame's setpoint: no advance
+        assert sim_time_ms(client) == waiting
+        send_setpoint(client, waiting)  # the answer to the current frame: one period on
+        nxt = waiting + PERIOD_MS
+        frames.wait_for(lambda m, nxt=nxt: any(f.header.stamp_ns == nxt * 1_000_000 for f in m))
+        assert sim_time_ms(client) == nxt
+        waiting = nxt
+    stamps = sorted({f.header.stamp_ns for f in frames.messages})
+    assert stamps[-1] == waiting * 1_000_000  # nothing beyond the unanswered frame
+    assert all(b - a == PERIOD_MS * 1_000_000 for a, b in zip(stamps, stamps[1:], strict=False))
+    last = status.wait_for(lambda m: m[-1] if m[-1].detail["frames"] >= 6 else None)
+    assert last.detail["lockstep_timeouts"] == 0
+    assert last.detail["lockstep_engaged"] == 1
+    assert last.detail["mavlink_bad"] >= 1
+    assert last.detail["setpoints_valid"] >= 9
+
+
+@pytest.mark.parametrize("how", ["argument", "env"])
+def test_missing_pad_file_exits_2_naming_it(tmp_path, how: str) -> None:
+    missing = tmp_path / "no_such_pad.png"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PADLAND_")}
+    args = [sys.executable, "-m", "services.sim"]
+    if how == "argument":
+        args += ["--pad", str(missing)]
+    else:
+        env["PADLAND_SIM_PAD_PATH"] = str(missing)
+    proc = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert str(missing) in proc.stderr
+
+
+def test_undecodable_pad_file_exits_2(tmp_path) -> None:
+    bad = tmp_path / "pad.png"
+    bad.write_bytes(b"not an image")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PADLAND_")}
+    proc = subprocess.run([sys.executable, "-m", "services.sim", "--pad", str(bad)], cwd=REPO,
+                          env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert str(bad) in proc.stderr
