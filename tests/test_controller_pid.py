@@ -15,7 +15,8 @@ def test_cores_do_not_import_zenoh() -> None:
     code = ("import sys, services.controller.pid, services.controller.landing, "
             "services.gateway.px4_protocol, services.gateway.mission, services.gateway.stream, "
             "services.gateway.autopilot; "
-            "bad = [m for m in ('zenoh', 'pymavlink', 'services.runtime') if m in sys.modules]; "
+            "bad = [m for m in ('zenoh', 'pymavlink', 'services.runtime', 'pydantic_settings') "
+            "if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
 

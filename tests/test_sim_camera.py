@@ -143,3 +143,14 @@ def test_cores_do_not_import_zenoh() -> None:
             "services.sim.px4, services.sim.world; "
             "sys.exit(1 if any(m.startswith('zenoh') for m in sys.modules) else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_ground_keeps_its_scale_across_texture_levels() -> None:
+    # From twice the height, the centre half of the view is the whole view from the lower height.
+    renderer = Renderer(_solid_pad(), 1.0, ground_seed=9)
+    far_pad = np.array([50.0, 50.0, 0.0])
+    low = renderer.render(np.array([5.0, 5.0, -4.0]), 0.3, far_pad, 0.0).mean(axis=2)
+    high = renderer.render(np.array([5.0, 5.0, -8.0]), 0.3, far_pad, 0.0).mean(axis=2)
+    crop = cv2.resize(high[120:360, 160:480], (640, 480))
+    blur = [cv2.GaussianBlur(x.astype(np.float32), (0, 0), 4).ravel() for x in (low, crop)]
+    assert np.corrcoef(*blur)[0, 1] > 0.95

@@ -14,7 +14,8 @@ Settings (env ``PADLAND_CONTROLLER_``, YAML section ``controller``; see :mod:`.s
     yaw_tau_d_s None (= preset's), height_scaled_gains True, reference_height_m 4.0,
     max_xy_speed_mps 1.0, max_yaw_rate_radps 0.5, max_descent_mps 0.5, descent_step_m 0.3 (Z_f),
     descent_gain_per_s 1.0 (k_z), square_tol_px 5.0, descend_max_error_px 60.0,
-    land_height_m 0.6, land_max_error_px 20.0, land_max_heading_error_rad 0.05, state_timeout_s 0.5, telemetry_timeout_s 0.5,
+    land_height_m 0.6, land_max_error_px 20.0, land_max_heading_error_rad 0.05,
+    state_timeout_s 0.5, telemetry_timeout_s 0.5,
     image_x_axis "right", image_y_axis "back".
 
 Behaviour: active only while the telemetry's phase is ``offboard``; HOLD on a lost/stale track

@@ -285,7 +285,8 @@ class LandingController:
                                    f"e ({e_x:.1f}, {e_y:.1f}) px", height_target_m=0.0,
                                    e_x_px=e_x, e_y_px=e_y, e_theta_rad=e_theta)
         if descend:
-            self.state, mode, reason = LandingState.DESCEND, SetpointMode.DESCEND, "square and centred"
+            self.state, mode = LandingState.DESCEND, SetpointMode.DESCEND
+            reason = "square and centred"
         else:
             self.state, mode = LandingState.TRACK, SetpointMode.TRACK
             reason = ("coasting: centring on the prediction" if coasting

@@ -1,4 +1,4 @@
-"""Controller settings: gain preset and overrides, limits, eq. 15's constants, timeouts, mounting."""
+"""Controller settings: gain preset and overrides, limits, eq. 15's constants, timeouts."""
 
 from __future__ import annotations
 

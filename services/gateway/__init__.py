@@ -25,6 +25,8 @@ Settings (env ``PADLAND_GATEWAY_``, YAML section ``gateway``; see :mod:`.setting
     command_max_tries 5, arm_timeout_s 10, takeoff_timeout_s 30, offboard_timeout_s 10,
     landing_timeout_s 120, takeoff_tolerance_m 0.5, auto_mission True.
 
-Core: :mod:`.px4_protocol` (constants, modes, setpoint fields, :class:`~.px4_protocol.CommandSender`)
-and :mod:`.mission` (:class:`~.mission.Mission`).
+Core: :mod:`.px4_protocol` (constants, modes, setpoint fields,
+:class:`~.px4_protocol.CommandSender`), :mod:`.mission` (:class:`~.mission.Mission`),
+:mod:`.stream` (:class:`~.stream.SetpointStream`) and :mod:`.autopilot`
+(:class:`~.autopilot.AutopilotView`: which MAVLink messages count).
 """

@@ -33,6 +33,7 @@ from services.runtime import (  # noqa: E402
     zenoh_config,
 )
 
+NS_PER_S = 1e9
 HEARTBEAT_PERIOD_S = 1.0  # [s] companion heartbeat
 BUS_WAIT_S = 0.005  # [s] longest wait for a setpoint before polling MAVLink again
 MAX_MAVLINK_PER_LOOP = 200  # messages drained per loop before the bus gets a turn
@@ -110,7 +111,10 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: GatewaySett
                     send_target(link, settings, due.target)
                     count(bus, "holds_streamed" if due.hold else "setpoints_repeated")
 
-                for request in mission.step(now_s):
+                # Mission timeouts judge the vehicle, so they run on the bus clock (sim time in a
+                # lockstep sim that may run slower or faster than real time); ACK retries guard
+                # the link and stay in wall time.
+                for request in mission.step(bus.clock.now_ns() / NS_PER_S):
                     sender.send(request.command, request.params, now_s)
                 for c in sender.due(now_s):
                     link.mav.command_long_send(settings.target_system, settings.target_component,
@@ -170,7 +174,8 @@ def forward(bus: Bus, sent: Publisher[SetpointSent], link: mavutil.mavfile,
         mission.request_land()
 
 
-def publish_telemetry(bus: Bus, pub: Publisher[Telemetry], view: AutopilotView, mission: Mission) -> None:
+def publish_telemetry(bus: Bus, pub: Publisher[Telemetry], view: AutopilotView,
+                      mission: Mission) -> None:
     """Telemetry from the newest autopilot state (on each LOCAL_POSITION_NED)."""
     try:
         msg = Telemetry(header=bus.header(bus.clock.now_ns()),

@@ -2,7 +2,8 @@
 
 Pure: the shell reports what the autopilot says (``observe_*``) and how commands ended
 (:meth:`Mission.on_command_outcome`), calls :meth:`Mission.step` every loop with the time, and
-sends the commands it returns (through a :class:`~.px4_protocol.CommandSender`).
+sends the commands it returns (through a :class:`~.px4_protocol.CommandSender`). The time is the
+bus clock: the timeouts judge the vehicle, so in simulation they count sim time.
 
 With ``auto_mission`` (PX4 semantics)::
 

@@ -18,7 +18,8 @@ class GatewaySettings(ServiceSettings):
 
     ``mavlink_connection`` is a pymavlink connection string: ``udpin:0.0.0.0:14540`` (PX4 SITL's
     offboard link), ``udpout:host:port``, ``tcp:host:port``, or a serial device ``/dev/ttyUSB0``
-    (at ``baud``; ``/dev/ttyUSB0,921600`` sets both).
+    (at ``baud``; ``/dev/ttyUSB0,921600`` sets both). The arm/takeoff/offboard/landing
+    timeouts count bus-clock seconds (sim time in simulation); the ACK timeout is wall time.
     """
 
     model_config = SettingsConfigDict(env_prefix="PADLAND_GATEWAY_", extra="forbid")

@@ -262,7 +262,13 @@ class Renderer:
         self._alpha_levels = [cv2.copyMakeBorder(np.ones(t.shape[:2], np.float32), 1, 1, 1, 1,
                                                  cv2.BORDER_CONSTANT, value=0.0)
                               for t in _mip_levels(pad_image)]
-        self._ground_levels = _mip_levels(make_ground_tile(ground_seed))
+        # Each ground level tiled n x n: enough that any view (at most MIP_MAX_MINIFICATION
+        # texels per pixel over the image diagonal) fits after a shift by whole tiles.
+        footprint_px = MIP_MAX_MINIFICATION * math.hypot(self.width_px, self.height_px) + 2
+        tiles = _mip_levels(make_ground_tile(ground_seed), min_side_px=64)
+        self._ground_tile_px = [t.shape[0] for t in tiles]
+        self._ground_levels = [np.tile(t, (n, n, 1)) for t in tiles
+                               for n in [math.ceil(footprint_px / t.shape[0]) + 1]]
         self._out = np.zeros((self.height_px, self.width_px, 3), np.uint8)
         n_px = self.height_px * self.width_px
         self._scratch_bgr = np.empty(n_px * 3, np.uint8)  # pad ROI views of these, no realloc
@@ -295,14 +301,22 @@ class Renderer:
         image_px_per_m = math.sqrt(abs(np.linalg.det(g2i[:, :2])))
         size = (self.width_px, self.height_px)
 
-        # Ground: texture pixel (c, r) at north = r * m_per_px, east = c * m_per_px (tiled).
+        # Ground: texture pixel (c, r) at north = r * m_per_px, east = c * m_per_px, periodic
+        # with the tile. The level is stored as n x n tiles and the map is shifted by whole
+        # tiles so the view falls inside it (OpenCV's BORDER_WRAP path is several times slower).
         level = _pick_level(self._ground_levels, 1.0 / (GROUND_M_PER_PX * image_px_per_m))
         tex = self._ground_levels[level]
-        m_per_px = GROUND_M_PER_PX * tex.shape[0] / self._ground_levels[0].shape[0]
+        tile_px = self._ground_tile_px[level]
+        m_per_px = GROUND_M_PER_PX * self._ground_tile_px[0] / tile_px
         t2g = np.array([[0.0, m_per_px, 0.0], [m_per_px, 0.0, 0.0]])
+        t2i = self._texture_to_image(g2i, t2g)
+        i2t = np.linalg.inv(np.vstack([t2i, [0.0, 0.0, 1.0]]))[:2]
+        view = np.array([[0, 0], [self.width_px, 0], [self.width_px, self.height_px],
+                         [0, self.height_px]], float) @ i2t[:, :2].T + i2t[:, 2]
+        shift_px = np.floor(view.min(axis=0) / tile_px) * tile_px  # whole tiles (c, r)
+        t2g[:, 2] = t2g[:, :2] @ shift_px
         cv2.warpAffine(tex, self._texture_to_image(g2i, t2g), size, dst=self._out,
-                       flags=cv2.INTER_LINEAR,
-                       borderMode=cv2.BORDER_WRAP)
+                       flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
 
         # Pad, anti-aliased: the texture (with a 1 px replicated rim) and its coverage (1 inside,
         # 0 on a 1 px rim, so bilinear sampling gives 0.5 exactly on the pad's edge) are warped
