@@ -24,7 +24,8 @@ from services.detector.geometry import (
     template_points,
     wrap_angle_diff,
 )
-from services.sim.padgen import DEFAULT_PAD_PATH, load_pad, make_pad
+from services.assets import DEFAULT_PAD_PATH, load_pad
+from services.sim.padgen import make_pad
 
 IMAGE_W_PX, IMAGE_H_PX = 640, 480
 CENTROID_TOL_PX = 2.0

@@ -1,17 +1,4 @@
-"""Run the simulator (``python -m services.sim [--pad PATH] [--config FILE]``).
-
-Reads: MAVLink from the gateway on ``mavlink_connection`` (no Zenoh input). Writes, per camera
-period of sim time t_k, in this order: ``padland/<v>/sim/clock`` (Clock, stamp t_k),
-``padland/<v>/camera/frame`` (Frame, stamp t_k, source_wall_ns = wall time),
-``padland/<v>/sim/ground_truth`` (GroundTruth, same stamps); status on ``padland/<v>/sim/status``
-with detail counters frames, lockstep_timeouts, lockstep_engaged, lockstep_waiting_ms,
-mavlink_in/out/bad, setpoints_valid/dropped, commands, flight_mode. Settings: ``SimSettings``.
-
-Lockstep: after frame k the sim serves MAVLink until a SET_POSITION_TARGET_LOCAL_NED with
-``time_boot_ms == t_k [ms] % 2**32`` arrives (or ``lockstep_timeout_s`` of wall time passes). It
-engages with the first setpoint ever received; before that the sim runs in real time, so a
-gateway started late still sees 1 Hz heartbeats and HOME_POSITION at their real rates.
-"""
+"""Sim shell: ``python -m services.sim [--config FILE]``; see the package docstring."""
 
 from __future__ import annotations
 
@@ -29,7 +16,7 @@ from services.runtime import (Bus, BusSettings, load_settings, log_settings, par
 from services.sim.camera_model import Mounting, Renderer, make_intrinsics
 from services.sim.dynamics import DynamicsParams
 from services.sim.mavlink_link import LinkError, MavlinkLink
-from services.sim.padgen import DEFAULT_PAD_PATH, load_pad
+from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.sim.px4 import Px4Params
 from services.sim.settings import SimSettings
 from services.sim.world import World, place

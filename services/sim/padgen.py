@@ -6,7 +6,7 @@ find many distinctive keypoints whether the pad spans ~60 px or its full resolut
 the homography's orientation is unique (one marked corner, text, no rotational symmetry).
 
 Run ``python -m services.sim.padgen OUT.png [SIZE_PX] [SEED]`` to write it; the committed
-``services/sim/assets/pad.png`` is ``make_pad()`` with the defaults.
+``services/assets/pad.png`` is ``make_pad()`` with the defaults.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import numpy as np
 
 DEFAULT_SIZE_PX = 512  # [px] side of the default pad image
 BORDER_FRAC = 0.08  # thickness of the dark border, fraction of the side
-DEFAULT_PAD_PATH = Path(__file__).resolve().parent / "assets" / "pad.png"
 
 _DARK_BGR = (20, 20, 20)
 _PAPER_BGR = (235, 235, 235)
@@ -120,31 +119,6 @@ def make_pad(size_px: int = DEFAULT_SIZE_PX, seed: int = 0) -> np.ndarray:
     tri = np.array([[lo, lo], [lo + 95, lo], [lo, lo + 95]]) * s
     cv2.fillPoly(img, [np.round(tri).astype(np.int32)], _DARK_BGR, line)
     cv2.rectangle(img, (p(b * 0.3), p(b * 0.3)), (p(b * 0.7), p(b * 0.7)), _PAPER_BGR, -1)
-    return img
-
-
-def load_pad(path: str | Path = DEFAULT_PAD_PATH) -> np.ndarray:
-    """Read a pad image from disk.
-
-    Args:
-        path: image file readable by OpenCV; the project's default pad if omitted.
-
-    Returns:
-        The image, BGR uint8, shape (H, W, 3).
-
-    Raises:
-        FileNotFoundError: if ``path`` does not exist.
-        ValueError: if ``path`` exists but OpenCV cannot decode it as an image.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"pad image {str(path)!r} not found; write one with "
-            f"'python -m services.sim.padgen {path}'"
-        )
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise ValueError(f"pad image {str(path)!r} could not be decoded by OpenCV")
     return img
 
 

@@ -28,7 +28,7 @@ class SimSettings(ServiceSettings):
     section: ClassVar[str] = "sim"
 
     seed: int = 1
-    pad_path: Path | None = None  # None: the bundled services/sim/assets/pad.png
+    pad_path: Path | None = None  # None: the bundled services/assets/pad.png
     pad_size_m: float = Field(default=1.0, gt=0.0, le=50.0)
     pad_offset_max_m: float = Field(default=1.5, ge=0.0, le=1000.0)
     pad_north_m: float | None = None
