@@ -31,6 +31,8 @@ def params_from(settings: DetectorSettings) -> DetectorParams:
         method=settings.method, ratio=settings.ratio, min_matches=settings.min_matches,
         min_inliers=settings.min_inliers, ransac_reproj_px=settings.ransac_reproj_px,
         max_features=settings.max_features,
+        sift_contrast_threshold=settings.sift_contrast_threshold,
+        robust_method=settings.robust_method,
         limits=PlausibilityLimits(min_area_frac=settings.min_area_frac,
                                   max_area_frac=settings.max_area_frac,
                                   max_aspect=settings.max_aspect))

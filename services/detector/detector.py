@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from services.detector.features import FeatureMatcher
+from services.detector.features import SIFT_CONTRAST_THRESHOLD, FeatureMatcher
 from services.detector.geometry import (
     PlausibilityLimits,
     observation_from_corners,
@@ -37,6 +37,7 @@ class DetectorParams:
         min_matches: fewest ratio-test matches to attempt a homography (at least 4 is used).
         min_inliers: fewest RANSAC inliers for a valid detection.
         ransac_reproj_px: RANSAC reprojection threshold [px].
+        sift_contrast_threshold: SIFT's minimum keypoint contrast (see features.py).
         robust_method: "magsac" (MAGSAC++, default) or "ransac" (the paper's plain RANSAC).
         max_features: most features per image (0: unlimited for SIFT, 1500 for ORB).
         limits: plausibility limits on the projected template quad.
@@ -49,6 +50,7 @@ class DetectorParams:
     ransac_reproj_px: float = 4.0
     robust_method: str = "magsac"
     max_features: int = 0
+    sift_contrast_threshold: float = SIFT_CONTRAST_THRESHOLD
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
 
 
@@ -121,7 +123,8 @@ class PadDetector:
         self.template_size_px: tuple[int, int] = (int(gray.shape[1]), int(gray.shape[0]))
         self._template_pts = template_points(*self.template_size_px)
         self._matcher = FeatureMatcher(
-            gray, self.params.method, self.params.ratio, self.params.max_features
+            gray, self.params.method, self.params.ratio, self.params.max_features,
+            contrast_threshold=self.params.sift_contrast_threshold,
         )
         self._min_matches = max(MIN_HOMOGRAPHY_MATCHES, self.params.min_matches)
 

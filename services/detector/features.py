@@ -27,6 +27,12 @@ DEFAULT_TEMPLATE_SCALES = {"sift": (1.0,), "orb": (1.0, 0.3, 0.12)}
 _ORB_MARGIN_PX = 32  # [px] grey margin around ORB template copies (edge threshold 31 px)
 
 
+# SIFT's default is 0.04; on the sim's textured ground that yields ~7000 keypoints per 640x480
+# frame at 4 m (extraction ~200 ms on a slow core) against ~300 at 0.08 (~50 ms), with the same
+# pad detections (measured: tests/test_detector_core.py and the lead's sweep in the issue note).
+SIFT_CONTRAST_THRESHOLD = 0.08
+
+
 class FeatureMatcher:
     """Matches a fixed template against frames.
 
@@ -40,6 +46,9 @@ class FeatureMatcher:
         max_features: most features per image (0: unlimited for SIFT, 1500 for ORB).
         template_scales: scales of the template copies whose features are matched, each in
             (0, 1]; None for the method's default (DEFAULT_TEMPLATE_SCALES).
+        contrast_threshold: SIFT's minimum DoG contrast for a keypoint (ignored by ORB). Higher
+            values drop the many weak keypoints of textured ground (grass, asphalt), which cost
+            extraction and matching time, while the pad's high-contrast keypoints remain.
 
     Raises:
         ValueError: on an unknown method, a ratio outside (0, 1], a negative max_features, a
@@ -53,6 +62,7 @@ class FeatureMatcher:
         ratio: float = 0.75,
         max_features: int = 0,
         template_scales: tuple[float, ...] | None = None,
+        contrast_threshold: float = SIFT_CONTRAST_THRESHOLD,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"unknown feature method {method!r}; expected one of {METHODS}")
@@ -67,7 +77,8 @@ class FeatureMatcher:
         self.method = method
         self.ratio = ratio
         if method == "sift":
-            self._detector = cv2.SIFT_create(nfeatures=max_features)
+            self._detector = cv2.SIFT_create(nfeatures=max_features,
+                                             contrastThreshold=contrast_threshold)
             self._matcher = cv2.BFMatcher(cv2.NORM_L2)
         else:
             self._detector = cv2.ORB_create(nfeatures=max_features or ORB_DEFAULT_FEATURES)

@@ -24,6 +24,8 @@ class DetectorSettings(ServiceSettings):
     min_inliers: int = Field(default=8, ge=4)
     ransac_reproj_px: float = Field(default=4.0, gt=0.0)
     max_features: int = Field(default=0, ge=0)
+    sift_contrast_threshold: float = Field(default=0.08, gt=0.0, lt=1.0)
+    robust_method: Literal["magsac", "ransac"] = "magsac"
     min_area_frac: float = Field(default=0.0005, gt=0.0)
     max_area_frac: float = Field(default=16.0, gt=0.0)
     max_aspect: float = Field(default=3.0, ge=1.0)
