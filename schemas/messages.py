@@ -16,9 +16,17 @@ from enum import StrEnum
 from typing import Annotated, ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictBytes, StrictInt, StrictStr
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictBytes,
+    StrictInt,
+    StrictStr,
+    model_validator,
+)
 from pydantic import StrictFloat as _StrictFloat
-from pydantic import model_validator
 
 # StrictFloat accepts int and float but never bool or str; NaN/inf are refused by the config.
 Float = _StrictFloat
@@ -129,7 +137,8 @@ class Frame(Message):
     ) -> Frame:
         """Wrap a uint8 HxW (mono8) or HxWx3 (bgr8) array."""
         if image.dtype != np.uint8 or image.ndim not in (2, 3):
-            raise ValueError(f"expected a uint8 HxW or HxWx3 image, got {image.dtype} {image.shape}")
+            raise ValueError(
+                f"expected a uint8 HxW or HxWx3 image, got {image.dtype} {image.shape}")
         encoding = Encoding.MONO8 if image.ndim == 2 else Encoding.BGR8
         return cls(
             header=header,

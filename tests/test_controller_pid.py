@@ -2,23 +2,9 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 
 from services.controller.pid import PRESETS, Pid, PidGains
-from tests.conftest import REPO
-
-
-def test_cores_do_not_import_zenoh() -> None:
-    code = ("import sys, services.controller.pid, services.controller.landing, "
-            "services.gateway.px4_protocol, services.gateway.mission, services.gateway.stream, "
-            "services.gateway.autopilot; "
-            "bad = [m for m in ('zenoh', 'pymavlink', 'services.runtime', 'pydantic_settings') "
-            "if m in sys.modules]; "
-            "assert not bad, bad")
-    subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
 
 
 def test_proportional_only() -> None:

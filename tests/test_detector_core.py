@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 
+from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.detector.detector import Detection, DetectorParams, PadDetector
 from services.detector.features import FeatureMatcher
 from services.detector.geometry import (
@@ -24,7 +25,6 @@ from services.detector.geometry import (
     template_points,
     wrap_angle_diff,
 )
-from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.sim.padgen import make_pad
 
 IMAGE_W_PX, IMAGE_H_PX = 640, 480

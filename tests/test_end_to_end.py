@@ -44,10 +44,21 @@ def _assert_precise_landing(data: dict) -> None:
         assert status["exit_code"] == 0, (name, status)
 
 
-def test_default_landing(tmp_path: Path) -> None:
-    data = _up(tmp_path, "--seed", "1")
-    _assert_precise_landing(data)
-    assert data["seed"] == 1 and data["lockstep"] is True
+@pytest.fixture(scope="module")
+def default_landing(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    return _up(tmp_path_factory.mktemp("default"), "--seed", "1")
+
+
+def test_default_landing(default_landing: dict) -> None:
+    _assert_precise_landing(default_landing)
+    assert default_landing["seed"] == 1 and default_landing["lockstep"] is True
+
+
+def test_same_seed_same_landing(default_landing: dict, tmp_path: Path) -> None:
+    """Lockstep makes the landing independent of how fast the machine happens to be."""
+    again = _up(tmp_path, "--seed", "1")
+    for key in ("position_error_m", "heading_error_deg", "time_to_land_s", "frames"):
+        assert again[key] == default_landing[key], key
 
 
 @pytest.mark.parametrize("seed", [7])

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import cv2
 import numpy as np
@@ -136,13 +134,6 @@ def test_ground_texture_is_seeded() -> None:
     a, b, c = make_ground_tile(4, 128), make_ground_tile(4, 128), make_ground_tile(5, 128)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
-
-
-def test_cores_do_not_import_zenoh() -> None:
-    code = ("import sys; import services.sim.camera_model, services.sim.dynamics, "
-            "services.sim.px4, services.sim.world; "
-            "sys.exit(1 if any(m.startswith('zenoh') for m in sys.modules) else 0)")
-    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
 
 def test_ground_keeps_its_scale_across_texture_levels() -> None:

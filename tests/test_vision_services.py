@@ -66,7 +66,8 @@ def test_detector_and_tracker_processes(services, peer, router, recorders) -> No
 
     # A frame without the pad: an invalid observation, still published, still stamped.
     blank = Frame.from_image(Header(vehicle="test1", stamp_ns=6 * period_ns),
-                             np.full((H, W, 3), 90, np.uint8), CameraIntrinsics.from_hfov(W, H, 2.0))
+                             np.full((H, W, 3), 90, np.uint8),
+                             CameraIntrinsics.from_hfov(W, H, 2.0))
     put(peer, router.vehicle, keys.FRAME, blank)
     miss = observations.wait_for(lambda m: m[5] if len(m) >= 6 else None)
     assert not miss.valid and miss.reason and miss.header.stamp_ns == 6 * period_ns

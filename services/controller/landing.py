@@ -214,13 +214,16 @@ class LandingController:
         return abs(e_x_px) < tol_px and abs(e_y_px) < tol_px
 
     def square(self, track: TrackInput) -> bool:
-        """eq. 15's condition: ``|O_w - O_h| < square_tol_px``."""
+        """Eq. 15's condition: ``|O_w - O_h| < square_tol_px``."""
         return abs(track.width_px - track.height_px) < self.config.square_tol_px
 
     def landing_condition(self, u_z_m: float, e_x_px: float, e_y_px: float,
                           e_theta_rad: float) -> bool:
-        """Algorithm 2: ``u_z <= land_height_m``, centred within ``land_max_error_px``; and
-        (ours) aligned within ``land_max_heading_error_rad``."""
+        """Algorithm 2's landing condition, plus alignment (ours).
+
+        ``u_z <= land_height_m``, centred within ``land_max_error_px`` and aligned within
+        ``land_max_heading_error_rad``.
+        """
         return (u_z_m <= self.config.land_height_m
                 and self.centred(e_x_px, e_y_px, self.config.land_max_error_px)
                 and abs(e_theta_rad) < self.config.land_max_heading_error_rad)

@@ -84,6 +84,7 @@ class ServiceSettings(BaseSettings):
         dotenv_settings: PydanticBaseSettingsSource,
         file_secret_settings: PydanticBaseSettingsSource,
     ) -> tuple[PydanticBaseSettingsSource, ...]:
+        """Precedence: explicit arguments, then environment, then the YAML section."""
         return init_settings, env_settings, _YamlSection(settings_cls, cls.section)
 
 

@@ -11,12 +11,20 @@ import time
 import zenoh
 
 from schemas import Clock, Frame, GroundTruth, keys
-from services.runtime import (Bus, BusSettings, load_settings, log_settings, parse_args,
-                              start_logging, stop_on_signals, zenoh_config)
+from services.assets import DEFAULT_PAD_PATH, load_pad
+from services.runtime import (
+    Bus,
+    BusSettings,
+    load_settings,
+    log_settings,
+    parse_args,
+    start_logging,
+    stop_on_signals,
+    zenoh_config,
+)
 from services.sim.camera_model import Mounting, Renderer, make_intrinsics
 from services.sim.dynamics import DynamicsParams
 from services.sim.mavlink_link import LinkError, MavlinkLink
-from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.sim.px4 import Px4Params
 from services.sim.settings import SimSettings
 from services.sim.world import World, place

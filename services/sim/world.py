@@ -29,7 +29,9 @@ class Placement:
 
 def place(seed: int, pad_offset_max_m: float, pad_north_east_m: tuple[float, float] | None = None,
           pad_yaw_rad: float | None = None, vehicle_yaw_rad: float | None = None) -> Placement:
-    """Draw the pad's offset (uniform on the disc of radius ``pad_offset_max_m`` around the
+    """Place the pad and the vehicle from ``seed``.
+
+    Draws the pad's offset (uniform on the disc of radius ``pad_offset_max_m`` around the
     vehicle's start at the origin), the pad yaw and the vehicle yaw (uniform in [0, 2 pi)), and
     the ground texture seed, from ``seed``. Given values replace their draw; the draws are always
     made in the same order, so fixing one value leaves the others unchanged.

@@ -60,7 +60,7 @@ def transition(dt_s: float) -> np.ndarray:
 
 
 def wrap_theta_residual(z: np.ndarray, Hx: np.ndarray) -> np.ndarray:  # noqa: N803
-    """y = z - Hx with the theta entry wrapped to [-pi/4, pi/4) (period pi/2).
+    """Y = z - Hx with the theta entry wrapped to [-pi/4, pi/4) (period pi/2).
 
     The square pad looks the same every quarter turn, so theta = +44 deg and -44 deg are 2 deg
     apart, not 88; without this wrap a pad turning through 45 deg would drag the estimate back

@@ -16,7 +16,8 @@ Diag5 = Annotated[list[float], Field(min_length=5, max_length=5)]
 class TrackerSettings(ServiceSettings):
     """Diagonals of Q, R, P0 (the original implementation's values by default).
 
-    Env ``PADLAND_TRACKER_*``; lists as JSON, e.g. ``PADLAND_TRACKER_R_DIAG='[1e-4,1e-4,1e-2,1e-2,1e-2]'``.
+    Env ``PADLAND_TRACKER_*``; lists as JSON, e.g.
+    ``PADLAND_TRACKER_R_DIAG='[1e-4,1e-4,1e-2,1e-2,1e-2]'``.
     """
 
     model_config = SettingsConfigDict(env_prefix="PADLAND_TRACKER_", extra="forbid")
