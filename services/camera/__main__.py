@@ -15,11 +15,7 @@ from services.camera.sources import FrameSource, SourceError, open_source
 from services.runtime import (
     Bus,
     BusSettings,
-    load_settings,
-    log_settings,
-    parse_args,
-    start_logging,
-    stop_on_signals,
+    start_service,
     zenoh_config,
 )
 
@@ -66,12 +62,7 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: CameraSetti
 
 def main() -> int:
     """Entry point of ``python -m services.camera``."""
-    parse_args("camera")
-    settings = load_settings(CameraSettings)
-    bus_settings = load_settings(BusSettings)
-    log_ = start_logging("camera", bus_settings.log_level)
-    log_settings(log_, bus_settings, settings)
-    stop = stop_on_signals()
+    settings, bus_settings, log_, stop = start_service("camera", CameraSettings)
     try:
         source = open_source(settings.source, settings.loop, settings.max_read_failures)
     except SourceError as exc:

@@ -19,11 +19,7 @@ from services.controller.settings import ControllerSettings
 from services.runtime import (
     Bus,
     BusSettings,
-    load_settings,
-    log_settings,
-    parse_args,
-    start_logging,
-    stop_on_signals,
+    start_service,
     zenoh_config,
 )
 
@@ -88,12 +84,7 @@ def to_setpoint(header: Header, cmd: SetpointCommand) -> Setpoint:
 
 def main() -> int:
     """Entry point of ``python -m services.controller``."""
-    parse_args("controller")
-    settings = load_settings(ControllerSettings)
-    bus_settings = load_settings(BusSettings)
-    log = start_logging("controller", bus_settings.log_level)
-    log_settings(log, bus_settings, settings)
-    stop = stop_on_signals()
+    settings, bus_settings, log, stop = start_service("controller", ControllerSettings)
     with zenoh.open(zenoh_config(bus_settings)) as session:
         return run(session, bus_settings, settings, stop)
 

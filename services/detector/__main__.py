@@ -14,11 +14,7 @@ from services.detector.settings import DetectorSettings
 from services.runtime import (
     Bus,
     BusSettings,
-    load_settings,
-    log_settings,
-    parse_args,
-    start_logging,
-    stop_on_signals,
+    start_service,
     zenoh_config,
 )
 
@@ -73,12 +69,7 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSet
 
 def main() -> int:
     """Entry point of ``python -m services.detector``."""
-    parse_args("detector")
-    settings = load_settings(DetectorSettings)
-    bus_settings = load_settings(BusSettings)
-    log = start_logging("detector", bus_settings.log_level)
-    log_settings(log, bus_settings, settings)
-    stop = stop_on_signals()
+    settings, bus_settings, log, stop = start_service("detector", DetectorSettings)
     try:
         template = load_pad(settings.template_path or DEFAULT_PAD_PATH)
         detector = PadDetector(template, params_from(settings))

@@ -25,11 +25,7 @@ from services.runtime import (  # noqa: E402
     Bus,
     BusSettings,
     Publisher,
-    load_settings,
-    log_settings,
-    parse_args,
-    start_logging,
-    stop_on_signals,
+    start_service,
     zenoh_config,
 )
 
@@ -193,12 +189,7 @@ def publish_telemetry(bus: Bus, pub: Publisher[Telemetry], view: AutopilotView,
 
 def main() -> int:
     """Entry point of ``python -m services.gateway``."""
-    parse_args("gateway")
-    settings = load_settings(GatewaySettings)
-    bus_settings = load_settings(BusSettings)
-    log = start_logging("gateway", bus_settings.log_level)
-    log_settings(log, bus_settings, settings)
-    stop = stop_on_signals()
+    settings, bus_settings, log, stop = start_service("gateway", GatewaySettings)
     with zenoh.open(zenoh_config(bus_settings)) as session:
         return run(session, bus_settings, settings, stop)
 

@@ -10,6 +10,7 @@ from services.runtime.service import (
     log_settings,
     parse_args,
     start_logging,
+    start_service,
     stop_on_signals,
 )
 from services.runtime.settings import BusSettings, ServiceSettings
@@ -18,5 +19,5 @@ from services.runtime.zenoh_config import zenoh_config
 __all__ = [
     "Bus", "BusSettings", "Clock", "Counters", "Publisher", "Received", "ServiceSettings",
     "SimClock", "Subscription", "WallClock", "load_settings", "log_settings", "parse_args",
-    "start_logging", "stop_on_signals", "zenoh_config",
+    "start_logging", "start_service", "stop_on_signals", "zenoh_config",
 ]

@@ -1,7 +1,8 @@
 """What every service's ``__main__`` needs: arguments, settings, logging, signals.
 
-A service's ``__main__.py`` does, in order: load settings, start logging, log the settings once,
-``with zenoh.open(conf) as session:``, then ``run(session, ...)``. These helpers keep that short.
+A service's ``__main__.py`` does, in order: load settings, start logging, log the settings once
+(all three: :func:`start_service`), ``with zenoh.open(conf) as session:``, then
+``run(session, ...)``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
 
-from services.runtime.settings import CONFIG_ENV, ConfigFileError
+from services.runtime.settings import CONFIG_ENV, BusSettings, ConfigFileError
 
 S = TypeVar("S", bound=BaseModel)
 
@@ -66,6 +67,24 @@ def log_settings(log: logging.Logger, *settings: BaseModel) -> None:
     """Log the effective configuration once, as JSON, one line per settings object."""
     for s in settings:
         log.info("%s %s", type(s).__name__, json.dumps(s.model_dump(mode="json")))
+
+
+def start_service(service: str, settings_cls: type[S], argv: list[str] | None = None
+                  ) -> tuple[S, BusSettings, logging.Logger, threading.Event]:
+    """The common start of every ``__main__``, in order.
+
+    Parse ``--config``, load the service's and the bus settings (exit 2 if invalid), start
+    logging, log the effective settings once, and install the SIGINT/SIGTERM stop event.
+
+    Returns:
+        (service settings, bus settings, the service's logger, the stop event).
+    """
+    parse_args(service, argv)
+    settings = load_settings(settings_cls)
+    bus_settings = load_settings(BusSettings)
+    log = start_logging(service, bus_settings.log_level)
+    log_settings(log, bus_settings, settings)
+    return settings, bus_settings, log, stop_on_signals()
 
 
 def stop_on_signals() -> threading.Event:

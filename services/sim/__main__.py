@@ -15,11 +15,7 @@ from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.runtime import (
     Bus,
     BusSettings,
-    load_settings,
-    log_settings,
-    parse_args,
-    start_logging,
-    stop_on_signals,
+    start_service,
     zenoh_config,
 )
 from services.sim.camera_model import Mounting, Renderer, make_intrinsics
@@ -71,11 +67,7 @@ def main() -> int:
     known, rest = pre.parse_known_args()
     if known.pad is not None:
         os.environ["PADLAND_SIM_PAD_PATH"] = known.pad
-    parse_args("sim", rest)
-    settings = load_settings(SimSettings)
-    bus_settings = load_settings(BusSettings)
-    log = start_logging("sim", bus_settings.log_level)
-    log_settings(log, bus_settings, settings)
+    settings, bus_settings, log, stop = start_service("sim", SimSettings, rest)
     try:
         pad = load_pad(settings.pad_path or DEFAULT_PAD_PATH)
         link = MavlinkLink(settings.mavlink_connection)
@@ -83,7 +75,6 @@ def main() -> int:
         print(f"sim: {exc}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
     world = build_world(settings, pad)
-    stop = stop_on_signals()
     with link, zenoh.open(zenoh_config(bus_settings)) as session:
         return run(session, bus_settings, settings, world, link, stop)
 

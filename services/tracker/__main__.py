@@ -11,11 +11,7 @@ from schemas import Observation, TrackState, TrackStatus, keys
 from services.runtime import (
     Bus,
     BusSettings,
-    load_settings,
-    log_settings,
-    parse_args,
-    start_logging,
-    stop_on_signals,
+    start_service,
     zenoh_config,
 )
 from services.tracker.settings import TrackerSettings
@@ -59,12 +55,7 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: TrackerSett
 
 def main() -> int:
     """Entry point of ``python -m services.tracker``."""
-    parse_args("tracker")
-    settings = load_settings(TrackerSettings)
-    bus_settings = load_settings(BusSettings)
-    log = start_logging("tracker", bus_settings.log_level)
-    log_settings(log, bus_settings, settings)
-    stop = stop_on_signals()
+    settings, bus_settings, log, stop = start_service("tracker", TrackerSettings)
     with zenoh.open(zenoh_config(bus_settings)) as session:
         return run(session, bus_settings, settings, stop)
 
