@@ -17,6 +17,7 @@ from services.launcher.compose import (
     load_compose,
     parse_compose,
     start_order,
+    start_waves,
 )
 from services.launcher.up import local_command
 from tests.conftest import REPO
@@ -63,6 +64,9 @@ def test_simulation_replaces_camera_and_px4() -> None:
     assert "camera" in active(specs, {"flight"})
     order = start_order(sim_set)
     assert order[0] == "router" and order[-1] == "sim"
+    waves = start_waves(sim_set, order)
+    assert waves[0] == ["router"] and waves[-1] == ["sim"]
+    assert sorted(waves[1]) == ["controller", "detector", "gateway", "tracker"]
     for name in order:
         for dep in sim_set[name].depends_on:
             assert order.index(dep) < order.index(name)

@@ -134,3 +134,15 @@ def start_order(specs: Mapping[str, ServiceSpec]) -> list[str]:
     for name in specs:
         visit(name, [])
     return order
+
+
+def start_waves(specs: Mapping[str, ServiceSpec], order: list[str]) -> list[list[str]]:
+    """``order`` grouped into waves: each service in the wave after its last dependency's."""
+    level: dict[str, int] = {}
+    for name in order:
+        deps = [d for d in specs[name].depends_on if d in specs]
+        level[name] = 1 + max((level[d] for d in deps), default=-1)
+    waves: list[list[str]] = [[] for _ in range(max(level.values(), default=-1) + 1)]
+    for name in order:
+        waves[level[name]].append(name)
+    return waves

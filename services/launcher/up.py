@@ -37,7 +37,13 @@ from schemas import (
     decode,
     keys,
 )
-from services.launcher.compose import ServiceSpec, active, load_compose, start_order
+from services.launcher.compose import (
+    ServiceSpec,
+    active,
+    load_compose,
+    start_order,
+    start_waves,
+)
 from services.launcher.summary import Summary, summarise
 from services.runtime import BusSettings, zenoh_config
 
@@ -228,20 +234,25 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
     session = zenoh.open(zenoh_config(BusSettings(vehicle=vehicle, zenoh_connect=[endpoint])))
     observer = Observer(session, vehicle)
     try:
-        for name in order:
-            spec = specs[name]
-            log_path = log_dir / f"{name}.log"
-            with log_path.open("wb") as sink:
-                proc = subprocess.Popen(local_command(spec.command),
-                                        env={**os.environ, **spec.environment, **overrides},
-                                        stdout=sink, stderr=subprocess.STDOUT,
-                                        start_new_session=True)  # our SIGINT is ours alone
-            running.append(Running(spec, proc, log_path))
-            why = observer.wait_alive(name, READY_TIMEOUT_S, proc)
-            if why:
-                failed, outcome = name, f"{name} {why}"
+        for wave in start_waves(specs, order):
+            # A wave's services depend only on earlier waves: start them together, then wait.
+            for name in wave:
+                spec = specs[name]
+                log_path = log_dir / f"{name}.log"
+                with log_path.open("wb") as sink:
+                    proc = subprocess.Popen(local_command(spec.command),
+                                            env={**os.environ, **spec.environment, **overrides},
+                                            stdout=sink, stderr=subprocess.STDOUT,
+                                            start_new_session=True)  # our SIGINT is ours alone
+                running.append(Running(spec, proc, log_path))
+            for r in running[-len(wave):]:
+                why = observer.wait_alive(r.spec.name, READY_TIMEOUT_S, r.proc)
+                if why:
+                    failed, outcome = r.spec.name, f"{r.spec.name} {why}"
+                    break
+                out(f"  {r.spec.name} ready ({time.monotonic() - wall0:.1f} s)")
+            if outcome:
                 break
-            out(f"  {name} ready ({time.monotonic() - wall0:.1f} s)")
         last_phase, next_progress = None, 0.0
         while not outcome:
             if observer.landed.wait(0.1):
