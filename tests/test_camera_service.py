@@ -66,3 +66,31 @@ def test_bad_settings_exit_2_quoting_the_value(router) -> None:
                           timeout=60)
     assert proc.returncode == 2
     assert "rate_hz" in proc.stderr and "-5" in proc.stderr
+
+
+def test_video_file_source_publishes_its_frames(tmp_path, router, recorders) -> None:
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (64, 48))
+    assert writer.isOpened()
+    for i in range(5):
+        writer.write(np.full((48, 64, 3), 50 * i, np.uint8))
+    writer.release()
+    frames = recorders.record(keys.FRAME, Frame)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services.camera"], cwd=REPO, text=True,
+        env=router.env(PADLAND_CAMERA_SOURCE=str(video), PADLAND_CAMERA_LOOP="true",
+                       PADLAND_CAMERA_ENCODING="mono8"),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        got = frames.wait_for(lambda m: m if len(m) >= 6 else None)
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=15)
+    assert proc.returncode == 0, out
+    assert "25.00 Hz" in out  # the file's own rate
+    assert all((f.width_px, f.height_px, f.encoding.value) == (64, 48, "mono8") for f in got)
+    # MJPG is lossy: the grey levels come back within a few counts, in order, looping.
+    levels = [int(round(float(f.image().mean()) / 50.0)) for f in got]
+    start = levels.index(0)
+    assert levels[start:start + 6] == [0, 1, 2, 3, 4, 0][:len(levels[start:start + 6])]
+    assert len(levels[start:]) >= 2
