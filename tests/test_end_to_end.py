@@ -52,6 +52,10 @@ def default_landing(tmp_path_factory: pytest.TempPathFactory) -> dict:
 def test_default_landing(default_landing: dict) -> None:
     _assert_precise_landing(default_landing)
     assert default_landing["seed"] == 1 and default_landing["lockstep"] is True
+    sim = default_landing["services"]["sim"]
+    # Every frame was answered by a setpoint derived from it, none by the timeout.
+    assert sim["lockstep_engaged"] == 1 and sim["lockstep_timeouts"] == 0
+    assert default_landing["services"]["gateway"]["setpoints_forwarded"] >= sim["frames"] - 2
 
 
 def test_same_seed_same_landing(default_landing: dict, tmp_path: Path) -> None:
@@ -68,6 +72,15 @@ def test_landing_on_another_pad_and_seed(tmp_path: Path, seed: int) -> None:
     data = _up(tmp_path, "--seed", str(seed), "--pad", str(pad_path))
     _assert_precise_landing(data)
     assert data["pad"] == str(pad_path)
+
+
+def test_realtime_landing(tmp_path: Path) -> None:
+    data = _up(tmp_path, "--seed", "3", "--realtime")
+    _assert_precise_landing(data)
+    assert data["lockstep"] is False
+    # Real time: the sim never waits for the pipeline (a detector slower than the camera drops
+    # frames through newest-only delivery rather than falling behind).
+    assert data["services"]["sim"]["lockstep_engaged"] == 0
 
 
 def test_unreadable_pad_is_a_clear_error(tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ Writes:
     (the setpoint's header; ``send_wall_ns`` right after the MAVLink write).
     ``padland/<vehicle>/gateway/status`` (:class:`schemas.ServiceStatus`); detail counters
     setpoints_forwarded, setpoints_repeated, holds_streamed, commands_sent, commands_retried,
-    mavlink_bad_data, mavlink_foreign, phase.
+    mavlink_bad_data, mavlink_ignored (other senders, unused types, non-finite values), phase.
 MAVLink (sysid 1, compid 191, HEARTBEAT MAV_TYPE_ONBOARD_CONTROLLER/MAV_AUTOPILOT_INVALID at 1 Hz):
     sends SET_POSITION_TARGET_LOCAL_NED (BODY_NED, mask 0x05C7; every new setpoint at once, the
     newest again at ``setpoint_rate_hz``, zero-velocity hold when none is fresher than

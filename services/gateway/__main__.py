@@ -92,7 +92,7 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: GatewaySett
                     elif kind == "LOCAL_POSITION_NED":
                         publish_telemetry(bus, telemetry, view, mission)
                     elif kind is None:
-                        count(bus, "mavlink_foreign")
+                        count(bus, "mavlink_ignored")
                 if view.heartbeat_seen:
                     mission.observe_heartbeat(view.flight_mode, view.armed)
                 if view.home_altitude_m is not None:

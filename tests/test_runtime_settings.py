@@ -1,0 +1,83 @@
+"""Configuration: defaults < YAML file < environment; bad values are clear errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+import zenoh
+from pydantic import ValidationError
+
+from services.runtime import BusSettings, zenoh_config
+from services.runtime.settings import CONFIG_ENV, ConfigFileError
+from services.tracker.settings import TrackerSettings
+from tests.conftest import REPO, Router, wait_alive
+
+
+def test_precedence_defaults_yaml_env(tmp_path, monkeypatch) -> None:
+    cfg = tmp_path / "padland.yaml"
+    cfg.write_text("bus:\n  vehicle: fromyaml\n  clock: sim\n"
+                   "tracker:\n  lost_after_s: 2.5\n  tracking_max_age_s: 0.5\n")
+    monkeypatch.setenv(CONFIG_ENV, str(cfg))
+    monkeypatch.setenv("PADLAND_VEHICLE", "fromenv")
+    bus = BusSettings()
+    assert bus.vehicle == "fromenv"  # env beats YAML
+    assert bus.clock == "sim"  # YAML beats the default
+    assert bus.zenoh_connect == ["tcp/127.0.0.1:7447"]  # default
+    tracker = TrackerSettings()
+    assert (tracker.lost_after_s, tracker.tracking_max_age_s) == (2.5, 0.5)
+    monkeypatch.setenv("PADLAND_TRACKER_R_DIAG", "[1, 2, 3, 4, 5]")
+    assert TrackerSettings().r_diag == [1, 2, 3, 4, 5]
+
+
+def test_endpoint_lists_from_env(monkeypatch) -> None:
+    monkeypatch.setenv("PADLAND_ZENOH_CONNECT", "tcp/127.0.0.1:1, tcp/127.0.0.1:2")
+    assert BusSettings().zenoh_connect == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]
+    monkeypatch.setenv("PADLAND_ZENOH_CONNECT", "127.0.0.1:7447")
+    with pytest.raises(ValidationError, match="needs a protocol"):
+        BusSettings()
+
+
+def test_bad_yaml_and_unknown_keys_are_errors(tmp_path, monkeypatch) -> None:
+    cfg = tmp_path / "bad.yaml"
+    monkeypatch.setenv(CONFIG_ENV, str(cfg))
+    cfg.write_text("tracker: [1, 2")
+    with pytest.raises(ConfigFileError, match="not valid YAML"):
+        TrackerSettings()
+    cfg.write_text("tracker:\n  lost_after: 2.0\n")  # a typo must not pass silently
+    with pytest.raises(ValidationError, match="lost_after"):
+        TrackerSettings()
+    monkeypatch.setenv(CONFIG_ENV, str(tmp_path / "missing.yaml"))
+    with pytest.raises(ConfigFileError, match="missing.yaml"):
+        TrackerSettings()
+
+
+def test_service_exits_2_naming_the_bad_value(tmp_path, router: Router) -> None:
+    proc = subprocess.run([sys.executable, "-m", "services.tracker"], cwd=REPO,
+                          env=router.env(PADLAND_TRACKER_LOST_AFTER_S="soon"),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "lost_after_s" in proc.stderr and "'soon'" in proc.stderr
+    cfg = tmp_path / "t.yaml"
+    cfg.write_text("tracker:\n  q_diag: [1, 2]\n")
+    proc = subprocess.run([sys.executable, "-m", "services.tracker", "--config", str(cfg)],
+                          cwd=REPO, env=router.env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "q_diag" in proc.stderr
+
+
+def test_zenoh_config_file_replaces_the_built_in_config(tmp_path, router: Router,
+                                                       peer: zenoh.Session) -> None:
+    conf_file = tmp_path / "zenoh.json5"
+    conf_file.write_text(json.dumps({"mode": "client",
+                                     "connect": {"endpoints": [router.endpoint]},
+                                     "scouting": {"multicast": {"enabled": False}}}))
+    settings = BusSettings(vehicle=router.vehicle, zenoh_config_file=conf_file,
+                           zenoh_connect=["tcp/127.0.0.1:1"])  # ignored: the file wins
+    with zenoh.open(zenoh_config(settings)) as session:
+        token = session.liveliness().declare_token(f"padland/{router.vehicle}/probe/alive")
+        try:
+            wait_alive(peer, router.vehicle, "probe", timeout_s=10)
+        finally:
+            token.undeclare()
