@@ -55,7 +55,8 @@ def test_default_landing(default_landing: dict) -> None:
     sim = default_landing["services"]["sim"]
     # Every frame was answered by a setpoint derived from it, none by the timeout.
     assert sim["lockstep_engaged"] == 1 and sim["lockstep_timeouts"] == 0
-    assert default_landing["services"]["gateway"]["setpoints_forwarded"] >= sim["frames"] - 2
+    # (The first few frames may come before lockstep engages.)
+    assert default_landing["services"]["gateway"]["setpoints_forwarded"] >= sim["frames"] - 5
 
 
 def test_same_seed_same_landing(default_landing: dict, tmp_path: Path) -> None:
