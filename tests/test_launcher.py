@@ -15,13 +15,16 @@ TIMEOUT_S = 180
 
 
 def _children(pid: int) -> dict[int, str]:
-    """Child pid -> command line, from /proc."""
-    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    """Child pid -> command line, from /proc (no procps needed)."""
     kids = {}
-    for child in map(int, out.split()):
+    for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
-            kids[child] = Path(f"/proc/{child}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
+            # Field 4 is the parent pid; the command name (field 2) may contain spaces.
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            if ppid == pid:
+                cmdline = (stat.parent / "cmdline").read_bytes()
+                kids[int(stat.parent.name)] = cmdline.replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):  # the process ended meanwhile
             continue
     return kids
 
