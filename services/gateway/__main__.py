@@ -100,35 +100,22 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: GatewaySett
                 mission.observe_landed_state(view.landed_state)
                 mission.observe_height(view.height_m)
 
+                # Commands before setpoints: a setpoint answers the sim's frame and lets lockstep
+                # advance, so a command sent after it would land one frame later, or not.
+                send_commands(bus, link, settings, mission, sender, time.monotonic())
                 while (got := bus.receive(timeout_s=0.0)) is not None:
-                    forward(bus, sent, link, settings, stream, got.message, now_s, mission)
+                    forward(bus, sent, link, settings, stream, got.message, now_s, mission,
+                            sender)
                 due = stream.due(now_s, bus.clock.now_ns())
                 if due is not None:
                     send_target(link, settings, due.target)
                     count(bus, "holds_streamed" if due.hold else "setpoints_repeated")
-
-                # Mission timeouts judge the vehicle, so they run on the bus clock (sim time in a
-                # lockstep sim that may run slower or faster than real time); ACK retries guard
-                # the link and stay in wall time.
-                for request in mission.step(bus.clock.now_ns() / NS_PER_S):
-                    sender.send(request.command, request.params, now_s)
-                for c in sender.due(now_s):
-                    link.mav.command_long_send(settings.target_system, settings.target_component,
-                                               c.command, c.confirmation, *c.params)
-                    log.info("sent %s (confirmation %d)", px4.COMMAND_NAMES.get(c.command),
-                             c.confirmation)
-                for outcome in sender.take_finished():
-                    log.info("%s: %s after %d tries", outcome.name, outcome.result.name,
-                             outcome.tries)
-                    mission.on_command_outcome(outcome)
-                for t in mission.take_transitions():
-                    log.info("phase %s -> %s: %s", t.old.value, t.new.value, t.reason)
                 bus.counters.detail.update(phase=mission.phase.value, commands_sent=sender.sent,
                                            commands_retried=sender.retried)
                 # Wait for the next setpoint (wakes at once when one arrives).
                 if (got := bus.receive(timeout_s=BUS_WAIT_S)) is not None:
                     forward(bus, sent, link, settings, stream, got.message, time.monotonic(),
-                            mission)
+                            mission, sender)
     finally:
         link.close()
     return 0
@@ -157,17 +144,41 @@ def receive_all(link: mavutil.mavfile, failures: list[int]) -> list[object]:
     return out
 
 
+def send_commands(bus: Bus, link: mavutil.mavfile, settings: GatewaySettings, mission: Mission,
+                  sender: px4.CommandSender, now_s: float) -> None:
+    """Advance the mission and write the commands (new and retried) that are due now."""
+    # Mission timeouts judge the vehicle, so they run on the bus clock (sim time in a lockstep
+    # sim that may run slower or faster than real time); ACK retries guard the link and stay in
+    # wall time.
+    for request in mission.step(bus.clock.now_ns() / NS_PER_S):
+        sender.send(request.command, request.params, now_s)
+    for c in sender.due(now_s):
+        link.mav.command_long_send(settings.target_system, settings.target_component,
+                                   c.command, c.confirmation, *c.params)
+        log.info("sent %s (confirmation %d)", px4.COMMAND_NAMES.get(c.command), c.confirmation)
+    for outcome in sender.take_finished():
+        log.info("%s: %s after %d tries", outcome.name, outcome.result.name, outcome.tries)
+        mission.on_command_outcome(outcome)
+    for t in mission.take_transitions():
+        log.info("phase %s -> %s: %s", t.old.value, t.new.value, t.reason)
+
+
 def forward(bus: Bus, sent: Publisher[SetpointSent], link: mavutil.mavfile,
             settings: GatewaySettings, stream: SetpointStream, setpoint: Setpoint, now_s: float,
-            mission: Mission) -> None:
-    """Send a new controller setpoint at once (any phase: lockstep), record it, note a land."""
+            mission: Mission, sender: px4.CommandSender) -> None:
+    """Send a new controller setpoint at once (any phase: lockstep) and record it.
+
+    A ``land`` setpoint first triggers NAV_LAND, so the autopilot has the command before the
+    setpoint that answers the frame it was derived from.
+    """
+    if setpoint.mode is SetpointMode.LAND:
+        mission.request_land()
+        send_commands(bus, link, settings, mission, sender, now_s)
     send_target(link, settings, stream.on_setpoint(setpoint, now_s))
     send_wall_ns = time.time_ns()
     sent.put(SetpointSent(header=setpoint.header.model_copy(), mode=setpoint.mode,
                           setpoint_seq=setpoint.header.seq, send_wall_ns=send_wall_ns))
     count(bus, "setpoints_forwarded")
-    if setpoint.mode is SetpointMode.LAND:
-        mission.request_land()
 
 
 def publish_telemetry(bus: Bus, pub: Publisher[Telemetry], view: AutopilotView,
