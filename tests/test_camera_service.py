@@ -23,22 +23,28 @@ def _folder(tmp_path: Path, n: int) -> Path:
     return folder
 
 
+def _publish_until(router, frames, n: int, **env: str) -> tuple[list[Frame], str]:
+    """Run the camera service until ``n`` frames were recorded; returns them and its output."""
+    proc = subprocess.Popen([sys.executable, "-m", "services.camera"], cwd=REPO, text=True,
+                            env=router.env(**env), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    try:
+        got = frames.wait_for(lambda m: m if len(m) >= n else None)
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=15)
+    assert proc.returncode == 0, out  # SIGTERM is a clean stop
+    return got, out
+
+
 def test_folder_source_publishes_every_image_in_order(tmp_path, router, recorders) -> None:
     frames = recorders.record(keys.FRAME, Frame)
     folder = _folder(tmp_path, 3)
     # loop=true so the service keeps publishing until the recorder (subscribed before the
     # service's first put may propagate) has seen a full cycle; then it is stopped.
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "services.camera"], cwd=REPO, text=True,
-        env=router.env(PADLAND_CAMERA_SOURCE=str(folder), PADLAND_CAMERA_LOOP="true",
-                       PADLAND_CAMERA_RATE_HZ="50", PADLAND_CAMERA_HFOV_RAD="1.5"),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    try:
-        got = frames.wait_for(lambda m: m if len(m) >= 7 else None)
-    finally:
-        proc.terminate()
-        out, _ = proc.communicate(timeout=15)
-    assert proc.returncode == 0, out
+    got, _ = _publish_until(router, frames, 7, PADLAND_CAMERA_SOURCE=str(folder),
+                            PADLAND_CAMERA_LOOP="true", PADLAND_CAMERA_RATE_HZ="50",
+                            PADLAND_CAMERA_HFOV_RAD="1.5")
     first = got[0]
     assert (first.width_px, first.height_px, first.encoding.value) == (64, 48, "bgr8")
     assert first.intrinsics.cx_px == 32.0
@@ -76,17 +82,8 @@ def test_video_file_source_publishes_its_frames(tmp_path, router, recorders) -> 
         writer.write(np.full((48, 64, 3), 50 * i, np.uint8))
     writer.release()
     frames = recorders.record(keys.FRAME, Frame)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "services.camera"], cwd=REPO, text=True,
-        env=router.env(PADLAND_CAMERA_SOURCE=str(video), PADLAND_CAMERA_LOOP="true",
-                       PADLAND_CAMERA_ENCODING="mono8"),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    try:
-        got = frames.wait_for(lambda m: m if len(m) >= 6 else None)
-    finally:
-        proc.terminate()
-        out, _ = proc.communicate(timeout=15)
-    assert proc.returncode == 0, out
+    got, out = _publish_until(router, frames, 6, PADLAND_CAMERA_SOURCE=str(video),
+                              PADLAND_CAMERA_LOOP="true", PADLAND_CAMERA_ENCODING="mono8")
     assert "25.00 Hz" in out  # the file's own rate
     assert all((f.width_px, f.height_px, f.encoding.value) == (64, 48, "mono8") for f in got)
     # MJPG is lossy: the grey levels come back within a few counts, in order, looping.
