@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from schemas.angles import fold_angle
 from services.detector.geometry import (
     PlausibilityLimits,
-    fold_angle,
     observation_from_corners,
     plausibility,
     project,

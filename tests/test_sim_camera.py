@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
+from schemas.angles import fold_angle
 from services.sim.camera_model import (
     Mounting,
     Renderer,
     corners_theta_rad,
-    fold_angle,
     make_ground_tile,
     make_intrinsics,
     pad_corners_px,

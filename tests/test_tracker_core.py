@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
+from schemas.angles import fold_angle
 from schemas.messages import TrackStatus
-from services.tracker import kalman, track
+from services.tracker import track
 from services.tracker.kalman import H, predict, transition, update, wrap_theta_residual
 from services.tracker.track import PadTrack, TrackParams
 
@@ -100,10 +101,10 @@ def theta_errors(start_deg):
     errors = []
     for i in range(101):
         t_s = i * 0.02
-        theta = kalman.fold_angle((start_deg + 10.0 * t_s) * DEG)
+        theta = fold_angle((start_deg + 10.0 * t_s) * DEG)
         est = trk.step(t_s, np.array([320.0, 240.0, 100.0, 100.0, theta]))
         assert -math.pi / 4 <= est.x[4] < math.pi / 4
-        errors.append(kalman.fold_angle(est.x[4] - theta))
+        errors.append(fold_angle(est.x[4] - theta))
     return np.asarray(errors), est
 
 
@@ -207,13 +208,6 @@ def test_status_strings_match_the_schema():
     assert track.TRACKING == TrackStatus.TRACKING.value
     assert track.COASTING == TrackStatus.COASTING.value
     assert track.LOST == TrackStatus.LOST.value
-
-
-def test_fold_angle_agrees_with_the_detector():
-    from services.detector.geometry import fold_angle as detector_fold
-
-    for a in np.linspace(-7.0, 7.0, 1401):
-        assert kalman.fold_angle(float(a)) == pytest.approx(detector_fold(float(a)), abs=1e-12)
 
 
 def test_bad_params_and_inputs_are_refused():

@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-QUARTER_TURN_RAD = math.pi / 2  # [rad] period of a square's orientation
-HALF_QUARTER_RAD = math.pi / 4  # [rad] folded angles live in [-pi/4, pi/4)
+from schemas.angles import fold_angle
 
 
 @dataclass(frozen=True)
@@ -63,24 +62,6 @@ def project(H: np.ndarray, points: np.ndarray) -> np.ndarray:  # noqa: N803 (pap
     xyw = pts @ H[:, :2].T + H[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         return xyw[:, :2] / xyw[:, 2:3]
-
-
-def fold_angle(a_rad: float | np.ndarray) -> float | np.ndarray:
-    """Fold an angle for the square pad's four-fold symmetry into [-pi/4, pi/4).
-
-    Args:
-        a_rad: angle(s) [rad].
-
-    Returns:
-        The angle modulo pi/2, in [-pi/4, pi/4) [rad]; same shape as ``a_rad``.
-    """
-    a = np.asarray(a_rad, dtype=np.float64)
-    folded = np.mod(a + HALF_QUARTER_RAD, QUARTER_TURN_RAD) - HALF_QUARTER_RAD
-    # np.mod may round to exactly the period; keep the half-open interval.
-    folded = np.where(folded >= HALF_QUARTER_RAD, folded - QUARTER_TURN_RAD, folded)
-    # Angles already folded are returned exactly, without rounding.
-    folded = np.where((a >= -HALF_QUARTER_RAD) & (a < HALF_QUARTER_RAD), a, folded)
-    return float(folded) if np.ndim(folded) == 0 else folded
 
 
 def wrap_angle_diff(a_rad: float | np.ndarray, b_rad: float | np.ndarray) -> float | np.ndarray:

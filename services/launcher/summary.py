@@ -9,14 +9,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from schemas import FlightMode, GroundTruth, SetpointSent
+from schemas.angles import fold_angle
 
 AIRBORNE_HEIGHT_M = 0.3  # [m] above this the vehicle has left the ground
 NS_PER_S = 1e9
-
-
-def fold_square_rad(angle_rad: float) -> float:
-    """Angle folded for a square's four-fold symmetry into [-pi/4, pi/4)."""
-    return (angle_rad + math.pi / 4) % (math.pi / 2) - math.pi / 4
 
 
 @dataclass
@@ -37,7 +33,7 @@ def find_touchdown(truth: Sequence[GroundTruth]) -> Touchdown | None:
         elif airborne and gt.on_ground:
             dn = gt.vehicle_position_ned_m[0] - gt.pad_position_ned_m[0]
             de = gt.vehicle_position_ned_m[1] - gt.pad_position_ned_m[1]
-            heading = fold_square_rad(gt.pad_yaw_rad - gt.vehicle_yaw_rad)
+            heading = fold_angle(gt.pad_yaw_rad - gt.vehicle_yaw_rad)
             return Touchdown(gt.header.stamp_ns, math.hypot(dn, de), abs(math.degrees(heading)))
     return None
 

@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from schemas import CameraIntrinsics
+from schemas.angles import fold_angle
 
 DEFAULT_WIDTH_PX = 640  # [px] the original Gazebo camera
 DEFAULT_HEIGHT_PX = 480  # [px]
@@ -46,19 +47,6 @@ AXES_FR: dict[str, tuple[float, float]] = {
     "left": (0.0, -1.0),
 }
 """Unit vector of each mounting name in body (forward, right) coordinates."""
-
-HALF_QUARTER_RAD = math.pi / 4  # [rad]
-QUARTER_TURN_RAD = math.pi / 2  # [rad]
-
-
-def fold_angle(a_rad: float) -> float:
-    """Fold an angle for the square pad's four-fold symmetry into [-pi/4, pi/4) [rad]."""
-    folded = math.fmod(a_rad + HALF_QUARTER_RAD, QUARTER_TURN_RAD)
-    if folded < 0.0:
-        folded += QUARTER_TURN_RAD
-    folded -= HALF_QUARTER_RAD
-    return -HALF_QUARTER_RAD if folded >= HALF_QUARTER_RAD else folded
-
 
 @dataclass(frozen=True)
 class Mounting:

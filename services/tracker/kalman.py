@@ -12,10 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schemas.angles import fold_angle
+
 DIM_Z = 5  # observation size
 DIM_X = 10  # state size
 THETA_INDEX = 4  # index of theta in z and x
-QUARTER_TURN_RAD = np.pi / 2  # [rad] period of the square pad's orientation
 
 # H = [I5 0]: the observation is the first half of the state (eq. obs).
 H = np.hstack([np.eye(DIM_Z), np.zeros((DIM_Z, DIM_Z))])
@@ -76,18 +77,6 @@ def wrap_theta_residual(z: np.ndarray, Hx: np.ndarray) -> np.ndarray:  # noqa: N
     y = z - Hx
     y[THETA_INDEX] = fold_angle(y[THETA_INDEX])
     return y
-
-
-def fold_angle(a_rad: float) -> float:
-    """Fold an angle into [-pi/4, pi/4) (period pi/2, the pad's symmetry) [rad].
-
-    Same definition as the detector's ``geometry.fold_angle``; duplicated because a service
-    never imports another service (STYLE rule 1).
-    """
-    if -QUARTER_TURN_RAD / 2 <= a_rad < QUARTER_TURN_RAD / 2:
-        return a_rad  # already folded: returned exactly, without rounding
-    folded = (a_rad + QUARTER_TURN_RAD / 2) % QUARTER_TURN_RAD - QUARTER_TURN_RAD / 2
-    return folded - QUARTER_TURN_RAD if folded >= QUARTER_TURN_RAD / 2 else folded
 
 
 def predict(

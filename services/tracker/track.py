@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from schemas.angles import fold_angle
 from services.tracker import kalman
 from services.tracker.kalman import DIM_X, DIM_Z, THETA_INDEX
 
@@ -160,7 +161,7 @@ class PadTrack:
         if not self._active:
             if z is not None:
                 self._x = np.concatenate([z, np.zeros(DIM_Z)])
-                self._x[THETA_INDEX] = kalman.fold_angle(self._x[THETA_INDEX])
+                self._x[THETA_INDEX] = fold_angle(self._x[THETA_INDEX])
                 self._P = self.params.P0.copy()
                 self._active = True
                 self._last_valid_stamp_s = stamp_s
@@ -176,7 +177,7 @@ class PadTrack:
                     self._x, self._P = r.x, r.P
                     self._last_valid_stamp_s = stamp_s
                     updated = True
-            self._x[THETA_INDEX] = kalman.fold_angle(self._x[THETA_INDEX])
+            self._x[THETA_INDEX] = fold_angle(self._x[THETA_INDEX])
         age_s = None if self._last_valid_stamp_s is None else stamp_s - self._last_valid_stamp_s
         status = self._status(age_s)
         if status == LOST:
