@@ -65,8 +65,7 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: ControllerS
             cmd = controller.update(dt_s, LandingInputs(bus.clock.now_ns(), track_input(state),
                                                         vehicle_input(telemetry)))
             setpoints.put(to_setpoint(bus.header(stamp_ns, state.header.source_wall_ns), cmd))
-            name = f"mode_{cmd.mode.value}"
-            bus.counters.detail[name] = int(bus.counters.detail.get(name, 0)) + 1
+            bus.counters.count(f"mode_{cmd.mode.value}")
             bus.counters.detail["state"] = controller.state.value
             if (cmd.mode.value, controller.state.value) != last_logged:
                 last_logged = (cmd.mode.value, controller.state.value)

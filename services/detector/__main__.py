@@ -57,13 +57,11 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSet
         bus.subscribe(keys.FRAME, Frame, depth=1)
         observations = bus.publisher(keys.OBSERVATION, Observation)
         bus.announce()
-        valid = 0
         while (got := bus.receive()) is not None:
             frame: Frame = got.message
             det = detector.detect(frame.image())
             observations.put(observation(bus, frame, det, settings.method))
-            valid += det.valid
-            bus.counters.detail["valid"] = valid
+            bus.counters.count("valid", int(det.valid))
     return 0
 
 

@@ -54,11 +54,6 @@ def send_target(link: mavutil.mavfile, s: GatewaySettings, t: px4.PositionTarget
         t.x, t.y, t.z, t.vx, t.vy, t.vz, t.afx, t.afy, t.afz, t.yaw, t.yaw_rate)
 
 
-def count(bus: Bus, name: str, n: int = 1) -> None:
-    """Add to a detail counter of the service status."""
-    bus.counters.detail[name] = int(bus.counters.detail.get(name, 0)) + n
-
-
 def run(session: zenoh.Session, bus_settings: BusSettings, settings: GatewaySettings,
         stop: threading.Event) -> int:
     """Bridge until stopped."""
@@ -86,13 +81,13 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: GatewaySett
                 for msg in receive_all(link, io_failures):
                     kind = view.accept(msg)
                     if msg.get_type() == "BAD_DATA":
-                        count(bus, "mavlink_bad_data")
+                        bus.counters.count("mavlink_bad_data")
                     elif kind == "COMMAND_ACK":
                         sender.on_ack(msg.command, msg.result, now_s)
                     elif kind == "LOCAL_POSITION_NED":
                         publish_telemetry(bus, telemetry, view, mission)
                     elif kind is None:
-                        count(bus, "mavlink_ignored")
+                        bus.counters.count("mavlink_ignored")
                 if view.heartbeat_seen:
                     mission.observe_heartbeat(view.flight_mode, view.armed)
                 if view.home_altitude_m is not None:
@@ -109,7 +104,7 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: GatewaySett
                 due = stream.due(now_s, bus.clock.now_ns())
                 if due is not None:
                     send_target(link, settings, due.target)
-                    count(bus, "holds_streamed" if due.hold else "setpoints_repeated")
+                    bus.counters.count("holds_streamed" if due.hold else "setpoints_repeated")
                 bus.counters.detail.update(phase=mission.phase.value, commands_sent=sender.sent,
                                            commands_retried=sender.retried)
                 # Wait for the next setpoint (wakes at once when one arrives).
@@ -178,7 +173,7 @@ def forward(bus: Bus, sent: Publisher[SetpointSent], link: mavutil.mavfile,
     send_wall_ns = time.time_ns()
     sent.put(SetpointSent(header=setpoint.header.model_copy(), mode=setpoint.mode,
                           setpoint_seq=setpoint.header.seq, send_wall_ns=send_wall_ns))
-    count(bus, "setpoints_forwarded")
+    bus.counters.count("setpoints_forwarded")
 
 
 def publish_telemetry(bus: Bus, pub: Publisher[Telemetry], view: AutopilotView,
@@ -192,7 +187,7 @@ def publish_telemetry(bus: Bus, pub: Publisher[Telemetry], view: AutopilotView,
                         height_agl_m=view.height_m, armed=view.armed, flight_mode=view.flight_mode,
                         landed_state=view.landed_state, phase=mission.phase)
     except ValidationError as exc:  # out-of-range values from the autopilot: count, skip
-        count(bus, "telemetry_invalid")
+        bus.counters.count("telemetry_invalid")
         log.warning("telemetry not published: %s", exc.errors(include_url=False)[0]["msg"])
         return
     pub.put(msg)

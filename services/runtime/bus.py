@@ -46,6 +46,10 @@ class Counters:
     last_stamp_ns: int | None = None
     detail: dict[str, float | int | str] = field(default_factory=dict)
 
+    def count(self, name: str, n: int = 1) -> None:
+        """Add ``n`` to the service-specific counter ``detail[name]`` (created at 0)."""
+        self.detail[name] = int(self.detail.get(name, 0)) + n
+
 
 @dataclass(frozen=True)
 class Received(Generic[M]):

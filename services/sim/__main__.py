@@ -127,7 +127,7 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: SimSettings
                            and m.time_boot_ms == expected_ms for m in msgs):
                         break
                     if time.monotonic() >= give_up:
-                        detail["lockstep_timeouts"] = int(detail["lockstep_timeouts"]) + 1
+                        bus.counters.count("lockstep_timeouts")
                         break
                 detail["lockstep_waiting_ms"] = -1
                 wall_deadline = time.monotonic()

@@ -37,13 +37,11 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: TrackerSett
         bus.subscribe(keys.OBSERVATION, Observation, depth=16)
         states = bus.publisher(keys.TRACK_STATE, TrackState)
         bus.announce()
-        ignored = 0
         while (got := bus.receive()) is not None:
             obs: Observation = got.message
             est = track.step(obs.header.stamp_ns / NS_PER_S, obs.z() if obs.valid else None)
             if est.ignored:  # duplicate or out-of-order stamp: nothing new to say
-                ignored += 1
-                bus.counters.detail["ignored_out_of_order"] = ignored
+                bus.counters.count("ignored_out_of_order")
                 continue
             states.put(TrackState(
                 header=bus.header(obs.header.stamp_ns, obs.header.source_wall_ns),
