@@ -95,12 +95,6 @@ class CameraIntrinsics(Message):
         f_px = (width_px / 2.0) / math.tan(hfov_rad / 2.0)
         return cls(fx_px=f_px, fy_px=f_px, cx_px=width_px / 2.0, cy_px=height_px / 2.0)
 
-    def matrix(self) -> np.ndarray:
-        """The 3x3 camera matrix K."""
-        return np.array(
-            [[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]]
-        )
-
 
 class Frame(Message):
     """One camera image. ``data`` holds ``height_px * width_px * channels`` bytes, row-major."""
@@ -220,14 +214,6 @@ class TrackState(Message):
     last_valid_age_s: NonNeg | None = None
     image_width_px: Annotated[StrictInt, Field(ge=1, le=MAX_IMAGE_SIDE_PX)]
     image_height_px: Annotated[StrictInt, Field(ge=1, le=MAX_IMAGE_SIDE_PX)]
-
-    def x_array(self) -> np.ndarray:
-        """X as an array, shape (10,)."""
-        return np.asarray(self.x, dtype=float)
-
-    def covariance_array(self) -> np.ndarray:
-        """P as an array, shape (10, 10)."""
-        return np.asarray(self.covariance, dtype=float).reshape(10, 10)
 
 
 class SetpointMode(StrEnum):

@@ -79,16 +79,6 @@ class Subscription(Generic[M]):
             self._raw.append(payload)
             self._bus._cond.notify()
 
-    def latest(self) -> M | None:
-        """Pop and decode the newest pending message without waiting (older ones are dropped)."""
-        with self._bus._cond:
-            if not self._raw:
-                return None
-            payload = self._raw.pop()
-            self._bus.counters.dropped += len(self._raw)
-            self._raw.clear()
-        return self._bus._decode(self, payload)
-
 
 class Publisher(Generic[M]):
     """A typed publisher that fills in ``header.seq`` and ``header.publish_wall_ns``."""

@@ -48,6 +48,7 @@ AXES_FR: dict[str, tuple[float, float]] = {
 }
 """Unit vector of each mounting name in body (forward, right) coordinates."""
 
+
 @dataclass(frozen=True)
 class Mounting:
     """Which body axis the image x and y axes point along.
