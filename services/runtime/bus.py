@@ -115,12 +115,12 @@ class Bus:
 
     Use as a context manager: leaving it undeclares every subscriber, publisher and token (a
     callback subscriber left open would hang the process at exit). The Zenoh session itself
-    belongs to the caller.
+    belongs to the caller. ``clock`` overrides the clock ``settings.clock`` would choose.
     """
 
     def __init__(
         self, session: zenoh.Session, settings: BusSettings, service: str,
-        stop: threading.Event | None = None,
+        stop: threading.Event | None = None, clock: Clock | None = None,
     ) -> None:
         keys.key(settings.vehicle, service, keys.STATUS_TOPIC)  # validates both ids
         self.session = session
@@ -136,8 +136,9 @@ class Bus:
         self._last_reject_log: dict[str, float] = {}
         self._rr = 0  # round-robin start index so one busy key cannot starve the others
         self._status_pub = session.declare_publisher(keys.status_key(self.vehicle, service))
-        self.clock: Clock = (SimClock(session, self.vehicle, self._cond)
-                             if settings.clock == "sim" else WallClock())
+        # A given clock wins (the sim is its own clock source); else the settings choose.
+        self.clock: Clock = clock or (SimClock(session, self.vehicle, self._cond)
+                                      if settings.clock == "sim" else WallClock())
         self._status_thread = threading.Thread(target=self._status_loop, daemon=True,
                                                name=f"{service}-status")
         self._closed = False

@@ -83,9 +83,8 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: SimSettings
         link: MavlinkLink, stop: threading.Event) -> int:
     """The sim loop (never reads env or argv); returns the exit status."""
     sim_time = SimTime()
-    with Bus(session, bus_settings.model_copy(update={"clock": "wall"}), "sim", stop) as bus:
-        bus.clock.close()
-        bus.clock = sim_time  # the sim is the clock source: its status carries sim time
+    # The sim is the clock source: its stamps and status carry its own time.
+    with Bus(session, bus_settings, "sim", stop, clock=sim_time) as bus:
         clocks = bus.publisher(keys.SIM_CLOCK, Clock)
         frames = bus.publisher(keys.FRAME, Frame)
         truths = bus.publisher(keys.GROUND_TRUTH, GroundTruth)
