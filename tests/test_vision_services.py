@@ -71,8 +71,8 @@ def test_detector_and_tracker_processes(services, peer, router, recorders) -> No
     put(peer, router.vehicle, keys.FRAME, blank)
     miss = observations.wait_for(lambda m: m[5] if len(m) >= 6 else None)
     assert not miss.valid and miss.reason and miss.header.stamp_ns == 6 * period_ns
-    coast = states.wait_for(lambda m: m[5] if len(m) >= 6 else None)
-    assert coast.status is TrackStatus.TRACKING  # 50 ms old: still within tracking_max_age_s
+    after_miss = states.wait_for(lambda m: m[5] if len(m) >= 6 else None)
+    assert after_miss.status is TrackStatus.TRACKING  # 50 ms old: within tracking_max_age_s
 
     # Garbage on both input keys: counted as rejected, and both keep working.
     peer.put(keys.stream_key(router.vehicle, keys.FRAME), b"\x00\x01garbage")
