@@ -5,12 +5,17 @@
 # `padland up` reads this file and runs the same services as local processes (tests check they agree).
 # Every service is one process of the same image; all of them meet at the router on 7447.
 # Defaults live in each service's settings; only deployment choices are set here.
+# restart: the services that resume on their own (router, detector, tracker, controller from
+#   the bus; the gateway from the autopilot: armed in the air, it takes the vehicle back into
+#   OFFBOARD from whatever PX4's offboard-loss failsafe chose) restart on failure; `padland up`
+#   applies the same policies (with back-off, a budget, and a hang check) and lists every restart
+#   in its summary. The sim does not: it is the world.
 
 x-padland: &padland
   image: padland:latest
   build: .
   network_mode: host        # loopback Zenoh endpoint and MAVLink UDP, as on the drone itself
-  restart: "no"             # a crashed service must be seen, not hidden; see `padland up`
+  restart: "no"             # the default; services that resume from the bus say on-failure
 
 x-env: &env
   PADLAND_VEHICLE: ${PADLAND_VEHICLE:-uav1}
@@ -20,6 +25,7 @@ x-env: &env
 services:
   router:
     <<: *padland
+    restart: on-failure
     command: ["padland", "run", "router"]
     environment:
       <<: *env
@@ -27,6 +33,7 @@ services:
 
   detector:
     <<: *padland
+    restart: on-failure
     command: ["padland", "run", "detector"]
     environment:
       <<: *env
@@ -34,6 +41,7 @@ services:
 
   tracker:
     <<: *padland
+    restart: on-failure
     command: ["padland", "run", "tracker"]
     environment:
       <<: *env
@@ -41,6 +49,7 @@ services:
 
   controller:
     <<: *padland
+    restart: on-failure
     command: ["padland", "run", "controller"]
     environment:
       <<: *env
@@ -53,6 +62,7 @@ services:
       <<: *env
       PADLAND_GATEWAY_MAVLINK_CONNECTION: ${PADLAND_GATEWAY_MAVLINK_CONNECTION:-udpin:0.0.0.0:14540}
     depends_on: [router]
+    restart: on-failure
 
   sim:
     <<: *padland

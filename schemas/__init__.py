@@ -15,7 +15,9 @@ from schemas.messages import (
     GatewayPhase,
     GroundTruth,
     Header,
+    HeightSource,
     LandedState,
+    LandingPhase,
     Message,
     Observation,
     ServiceStatus,
@@ -29,7 +31,7 @@ from schemas.messages import (
 
 __all__ = [
     "SCHEMA_VERSION", "CameraIntrinsics", "Clock", "DecodeError", "Encoding", "FlightMode",
-    "Frame", "GatewayPhase", "GroundTruth", "Header", "LandedState", "Message", "Observation",
-    "ServiceStatus", "Setpoint", "SetpointMode", "SetpointSent", "Telemetry", "TrackState",
-    "TrackStatus", "decode", "encode", "keys",
+    "Frame", "GatewayPhase", "GroundTruth", "Header", "HeightSource", "LandedState",
+    "LandingPhase", "Message", "Observation", "ServiceStatus", "Setpoint", "SetpointMode",
+    "SetpointSent", "Telemetry", "TrackState", "TrackStatus", "decode", "encode", "keys",
 ]

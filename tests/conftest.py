@@ -6,7 +6,9 @@ readiness is awaited through their liveliness tokens, never through sleeps.
 
 from __future__ import annotations
 
+import itertools
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -206,6 +208,18 @@ def services(router: Router, peer: zenoh.Session) -> Iterator:
                 svc.stop()
 
 
+TEST_SESSION_ID = secrets.randbits(63) or 1  # the test process as one publisher session
+_test_seq = itertools.count(1)
+
+
 def put(session: zenoh.Session, vehicle: str, stream: tuple[str, str], msg: Message) -> None:
-    """Publish one encoded message on a stream of ``vehicle``."""
+    """Publish one encoded message on a stream of ``vehicle`` as a well-behaved publisher.
+
+    Receivers reject replays (services/runtime/guard.py), so a header without a session id
+    gets this test process's session and the next of one strictly increasing sequence.
+    """
+    header = msg.header  # type: ignore[attr-defined]
+    if header.session_id == 0:
+        header = header.model_copy(update={"session_id": TEST_SESSION_ID, "seq": next(_test_seq)})
+        msg = msg.model_copy(update={"header": header})
     session.put(keys.stream_key(vehicle, stream), encode(msg))

@@ -57,6 +57,23 @@ def test_folder_source_publishes_every_image_in_order(tmp_path, router, recorder
     assert all(f.header.source_wall_ns >= f.header.stamp_ns for f in got)  # wall clock
 
 
+def test_jpeg_quality_publishes_compressed_frames(tmp_path, router, recorders) -> None:
+    """PADLAND_CAMERA_JPEG_QUALITY: JPEG on the bus, decoded on receipt close to the image."""
+    frames = recorders.record(keys.FRAME, Frame)
+    folder = _folder(tmp_path, 3)
+    got, _ = _publish_until(router, frames, 4, PADLAND_CAMERA_SOURCE=str(folder),
+                            PADLAND_CAMERA_LOOP="true", PADLAND_CAMERA_RATE_HZ="50",
+                            PADLAND_CAMERA_JPEG_QUALITY="90")
+    assert {f.encoding.value for f in got} == {"jpeg"}
+    source = {int(cv2.imread(str(p))[0, 0, 0]): cv2.imread(str(p))
+              for p in sorted(folder.iterdir())}
+    for f in got:
+        image = f.image()
+        level = min(source, key=lambda v: abs(v - int(np.median(image[..., 0]))))
+        assert np.abs(image.astype(int) - source[level]).mean() < 3.0
+        assert len(f.data) < image.nbytes / 4
+
+
 def test_unopenable_source_exits_non_zero_with_a_clear_error(tmp_path, router) -> None:
     for source in (str(tmp_path / "missing.mp4"), str(tmp_path)):  # missing file, empty folder
         proc = subprocess.run([sys.executable, "-m", "services.camera"], cwd=REPO, text=True,

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
-from services.controller.pid import PRESETS, Pid, PidGains
+from services.controller.pid import Pid, PidGains
+from services.controller.presets import PRESETS
 
 
 def test_proportional_only() -> None:
@@ -86,8 +89,40 @@ def test_bad_inputs_raise() -> None:
         PidGains(kp=-1.0)
 
 
-def test_presets_are_the_papers_three() -> None:
-    assert set(PRESETS) == {"p", "pd", "pid"}
-    assert PRESETS["p"].xy.ki == 0 and PRESETS["p"].xy.kd == 0
-    assert PRESETS["pd"].xy.kd > 0 and PRESETS["pd"].xy.ki == 0
-    assert PRESETS["pid"].xy.ki > 0 and PRESETS["pid"].xy.kd > 0
+def test_presets_say_what_they_are() -> None:
+    assert set(PRESETS) == {"original", "p", "pd", "pid"}
+    for name in ("p", "pd", "pid"):  # ours, and they say so
+        assert "this project's" in PRESETS[name].description
+    assert PRESETS["p"].x.ki == 0 and PRESETS["p"].x.kd == 0
+    assert PRESETS["pd"].x.kd > 0 and PRESETS["pd"].x.ki == 0
+    assert PRESETS["pid"].x.ki > 0 and PRESETS["pid"].x.kd > 0
+
+
+def test_original_preset_is_the_original_implementations() -> None:
+    """Numbers from the issue (the original's final gains); its yaw loop in degrees."""
+    o = PRESETS["original"]
+    assert (o.x.kp, o.x.ki, o.x.kd) == (0.00234375, 0.00046875, 0.0)
+    assert (o.y.kp, o.y.ki, o.y.kd) == (0.003125, 0.00046875, 0.0)
+    assert (o.max_xy_speed_mps, o.max_yaw_rate_radps) == (0.75, 0.35)
+    assert not o.height_scaled_gains
+    assert (o.descent.step_m, o.descent.per_frame, o.descent.square_tol_px,
+            o.descent.land_height_m) == (0.025, True, 0.5, 0.35)
+    # The original's yaw: u = kp*e + kp*kd*(e - e_prev)/dt with e in degrees, u in rad/s.
+    e0_deg, e1_deg, dt = 10.0, 12.0, 0.05
+    original = 0.004 * e1_deg + 0.004 * 0.0008 * (e1_deg - e0_deg) / dt
+    pid = Pid(o.yaw, -10.0, 10.0)
+    pid.update(math.radians(e0_deg), dt)
+    assert pid.update(math.radians(e1_deg), dt) == pytest.approx(original, rel=1e-12)
+    assert Pid(o.x, -1, 1).update(100.0, dt) == pytest.approx(0.00234375 * 100.0)
+
+
+def test_integral_separation_holds_the_integral() -> None:
+    """By hand: ki 2, errors 1 then 3 at T 0.1: i = 2 * 0.1/2 * (1 + 3) = 0.4; held while not
+    integrating (u = kp e + 0.4), then it goes on from there: + 2 * 0.1/2 * (5 + 5) = 1.0."""
+    pid = Pid(PidGains(kp=1.0, ki=2.0, kd=0.0), -10.0, 10.0)
+    pid.update(1.0, 0.1)
+    pid.update(3.0, 0.1)
+    assert pid.integral == pytest.approx(0.4)
+    assert pid.update(3.0, 0.1, integrate=False) == pytest.approx(3.0 + 0.4)
+    assert pid.update(5.0, 0.1, integrate=False) == pytest.approx(5.0 + 0.4)
+    assert pid.update(5.0, 0.1) == pytest.approx(5.0 + 0.4 + 2.0 * 0.05 * 10.0)

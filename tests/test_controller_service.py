@@ -91,3 +91,55 @@ def test_garbage_on_both_inputs_is_rejected_and_survived(
         state(router.vehicle, stamp, -30.0, TrackStatus.TRACKING))
     got = setpoints.wait_for(lambda m: [s for s in m if s.header.stamp_ns == stamp])
     assert got[0].vy_body_mps < 0.0  # pad left of centre -> fly left: telemetry still used
+
+
+def test_extreme_telemetry_is_clamped_not_fatal(
+        services, recorders, router: Router, peer: zenoh.Session) -> None:
+    """Schema-valid but absurd telemetry (1000 km up, far away) is clamped and counted."""
+    setpoints, status = start(services, recorders, router, peer)
+    wild = telemetry(router.vehicle).model_copy(update={
+        "height_agl_m": 1e6, "position_ned_m": (1e300, -1e300, -1e6), "roll_rad": 12.0})
+    put(peer, router.vehicle, keys.TELEMETRY, wild)
+    status.wait_for(lambda m: m and m[-1].received >= 2)
+    stamps = [time.time_ns() + k for k in range(3)]
+    for stamp in stamps:
+        put(peer, router.vehicle, keys.TRACK_STATE,
+            state(router.vehicle, stamp, 40.0, TrackStatus.TRACKING))
+    got = setpoints.wait_for(lambda m: [s for s in m if s.header.stamp_ns == stamps[-1]])
+    assert got[0].height_m == 1000.0 and got[0].height_source == "local_frame"
+    assert got[0].phase is not None and got[0].track_status is TrackStatus.TRACKING
+    final = status.wait_for(lambda m: m and m[-1].detail.get("inputs_clamped", 0) >= 1 and m)
+    assert final[-1].detail["phase"] in ("approach", "descend")
+
+
+def test_lockstep_waits_for_telemetry_as_new_as_the_state(
+        services, recorders, router: Router, peer: zenoh.Session) -> None:
+    """With telemetry_wait_s the state is flown with the telemetry of its instant, even when
+    that telemetry comes after the state (it races the frame's path in a lockstep run)."""
+    setpoints = recorders.record(keys.SETPOINT, Setpoint)
+    status = recorders.record(keys.status_key(router.vehicle, "controller"), ServiceStatus)
+    services("controller", **ENV, PADLAND_CONTROLLER_TELEMETRY_WAIT_S="3")
+    t0 = time.time_ns()
+    before = telemetry(router.vehicle, GatewayPhase.TAKEOFF)
+    before.header.stamp_ns = t0
+    put(peer, router.vehicle, keys.TELEMETRY, before)
+    status.wait_for(lambda m: m and m[-1].received >= 1)
+    t1 = t0 + 50_000_000
+    put(peer, router.vehicle, keys.TRACK_STATE, state(router.vehicle, t1, 50.0,
+                                                      TrackStatus.TRACKING))
+    status.wait_for(lambda m: m and m[-1].received >= 2)  # the state is in, and waits
+    assert setpoints.messages == []
+    at_t1 = telemetry(router.vehicle)  # OFFBOARD, stamped with the state's instant
+    at_t1.header.stamp_ns = t1
+    put(peer, router.vehicle, keys.TELEMETRY, at_t1)
+    first = setpoints.wait_count(1)[0]
+    assert first.header.stamp_ns == t1
+    assert first.mode is not SetpointMode.HOLD and "not in offboard" not in first.reason
+    # No telemetry that new: one wait (counted), then the newest is used.
+    t2 = t1 + 50_000_000
+    put(peer, router.vehicle, keys.TRACK_STATE, state(router.vehicle, t2, 50.0,
+                                                      TrackStatus.TRACKING))
+    second = setpoints.wait_count(2)[1]
+    assert second.header.stamp_ns == t2 and second.mode is not SetpointMode.HOLD
+    status.wait_for(lambda m: m and "telemetry_wait_timeouts" in m[-1].detail)
+    assert status.messages[-1].detail["telemetry_wait_timeouts"] == 1

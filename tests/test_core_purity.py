@@ -16,18 +16,35 @@ CORES = {
     "services.tracker.track": NO_IO,
     "services.controller.pid": NO_IO,
     "services.controller.landing": NO_IO,
+    "services.controller.presets": NO_IO,
+    "services.controller.tilt": NO_IO,
     # The gateway's cores build MAVLink fields as numbers; only the shell touches pymavlink.
     "services.gateway.px4_protocol": (*NO_IO, "pymavlink"),
     "services.gateway.mission": (*NO_IO, "pymavlink"),
     "services.gateway.stream": (*NO_IO, "pymavlink"),
     "services.gateway.autopilot": (*NO_IO, "pymavlink"),
+    "services.gateway.statustext": (*NO_IO, "pymavlink"),
+    "services.gateway.landing_target": (*NO_IO, "pymavlink"),
+    "services.gateway.companion_lost": (*NO_IO, "pymavlink"),
     # The PX4 stand-in builds pymavlink message objects but owns no socket.
     "services.sim.camera_model": NO_IO,
     "services.sim.dynamics": NO_IO,
     "services.sim.px4": NO_IO,
     "services.sim.world": NO_IO,
+    "services.sim.scenario": NO_IO,
+    "services.sim.wind": NO_IO,
+    "services.sim.sensors": NO_IO,
+    "services.sim.camera_effects": NO_IO,
+    "services.sim.px4_params": NO_IO,
+    "services.sim.px4_mission": NO_IO,
+    "services.sim.px4_streams": NO_IO,
+    "services.sim.px4_precland": NO_IO,
+    "services.sim.px4_sih_pose": NO_IO,
     "services.launcher.compose": NO_IO,
     "services.launcher.summary": NO_IO,
+    # How a bus message looks in Foxglove: the same for the recording and the live view.
+    "services.recorder.foxglove_msgs": NO_IO,
+    "services.recorder.channels": NO_IO,
 }
 
 

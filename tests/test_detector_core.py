@@ -132,6 +132,19 @@ def test_plain_ransac_agrees(pad, background):
     assert_matches_truth(det.detect(render(pad, H, background)), H, pad.shape[1])
 
 
+@pytest.mark.parametrize(("norm", "matcher"), [("l1", "bf"), ("l2", "flann")])
+def test_l1_norm_and_flann_agree(pad, background, norm, matcher):
+    # l1: the paper's Manhattan distance (V-A); flann: approximate KD-tree matching
+    det = PadDetector(pad, DetectorParams(norm=norm, matcher=matcher))
+    H = pad_homography(pad.shape[1], 200, 30.0)
+    assert_matches_truth(det.detect(render(pad, H, background)), H, pad.shape[1])
+
+
+def test_l1_with_flann_is_refused(pad):
+    with pytest.raises(ValueError, match="FLANN's KD-tree matches SIFT with L2 only"):
+        PadDetector(pad, DetectorParams(norm="l1", matcher="flann"))
+
+
 def test_46_degrees_reads_as_minus_44(sift, pad, background):
     d = sift.detect(render(pad, pad_homography(pad.shape[1], 200, 46.0), background))
     assert d.valid, d.reason

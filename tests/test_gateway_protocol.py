@@ -14,6 +14,7 @@ from schemas import FlightMode, Header, LandedState, Setpoint, SetpointMode  # n
 from services.gateway import px4_protocol as px4  # noqa: E402
 from services.gateway.autopilot import AutopilotView  # noqa: E402
 from services.gateway.px4_protocol import CommandResult, CommandSender  # noqa: E402
+from services.gateway.statustext import StatusTexts  # noqa: E402
 from services.gateway.stream import SetpointStream  # noqa: E402
 
 R = CommandResult
@@ -143,3 +144,91 @@ def test_autopilot_view_filters_components() -> None:
     assert v.accept(from_(ack_other, 1, 1)) is None
     ack = mav.MAVLink_command_ack_message(400, 0, 0, 0, 1, 191)
     assert v.accept(from_(ack, 1, 1)) == "COMMAND_ACK"
+
+
+def test_do_set_mode_is_judged_by_px4s_last_ack() -> None:
+    # PX4: the MAVLink receiver's ACCEPTED first, then commander's verdict (PX4 SIH, PX4-SITL.md).
+    s = CommandSender(ack_timeout_s=1.0, max_tries=3)
+    s.send(176, px4.offboard_params(), 0.0)
+    s.due(0.0)
+    assert s.on_ack(176, int(R.ACCEPTED), 0.01) is None  # provisional
+    assert s.on_ack(176, int(R.TEMPORARILY_REJECTED), 0.02) is None  # the verdict: retry
+    assert [c.confirmation for c in s.due(1.0)] == [1]
+    s.on_ack(176, int(R.ACCEPTED), 1.01)
+    out = s.on_ack(176, int(R.ACCEPTED), 1.02)
+    assert out is not None and out.result is R.ACCEPTED and out.tries == 2
+    # A lone ACCEPTED (a vehicle that answers once) counts after ack_timeout_s.
+    s.send(176, px4.offboard_params(), 5.0)
+    s.due(5.0)
+    s.on_ack(176, int(R.ACCEPTED), 5.1)
+    assert s.due(5.9) == [] and s.take_finished()[-1].command == 176  # the earlier one
+    s.due(6.2)
+    (late,) = s.take_finished()
+    assert late.result is R.ACCEPTED and late.tries == 1
+    # Arming answers once: ACCEPTED is final at once.
+    s.send(400, px4.arm_params(), 7.0)
+    s.due(7.0)
+    assert s.on_ack(400, int(R.ACCEPTED), 7.1).result is R.ACCEPTED
+
+
+def test_arming_refusals_are_retried_for_the_whole_window() -> None:
+    s = CommandSender(ack_timeout_s=1.0, max_tries=3)
+    s.send(400, px4.arm_params(), 0.0, retry_window_s=10.0)
+    t = 0.0
+    while t < 9.5:
+        assert len(s.due(t)) == 1, t
+        s.on_ack(400, int(R.TEMPORARILY_REJECTED), t + 0.01)
+        t += 1.0
+    assert s.pending(400) and s.take_finished() == []  # 10 tries, more than max_tries
+    s.due(10.0)
+    (out,) = s.take_finished()
+    assert out.result is R.TEMPORARILY_REJECTED and out.tries == 10 and out.queued_s == 0.0
+    # A missing ACK is still bounded by max_tries.
+    s.send(400, px4.arm_params(), 20.0, retry_window_s=10.0)
+    for k in range(4):
+        s.due(20.0 + k)
+    assert s.take_finished()[0].result is R.TIMED_OUT
+
+
+def test_stream_never_forwards_a_setpoint_older_than_its_watchdog() -> None:
+    st = SetpointStream(rate_hz=20.0, timeout_s=0.5)
+    target, fresh = st.accept(sp(1_000_000_000), now_s=0.0, clock_now_ns=1_400_000_000)
+    assert fresh and target.vx == 0.5
+    target, fresh = st.accept(sp(1_000_000_000), now_s=0.1, clock_now_ns=1_600_000_000)
+    assert not fresh and (target.vx, target.vy, target.yaw_rate) == (0.0, 0.0, 0.0)
+    assert target.time_boot_ms == 1000  # still answers its frame
+    assert st.due(0.2, 1_600_000_000).hold
+
+
+def test_statustext_chunks_and_refusal_reason() -> None:
+    texts = StatusTexts()
+    assert texts.add(6, b"Ready for takeoff!\x00\x00", 1.0) is not None
+    long_text = "Preflight Fail: " + "x" * 40 + " heading estimate not stable"
+    first, rest = long_text[:50], long_text[50:]
+    assert texts.add(2, first, 2.0, text_id=7, chunk_seq=0) is None
+    done = texts.add(2, rest, 2.01, text_id=7, chunk_seq=1)
+    assert done is not None and done.text == long_text
+    assert texts.reason_since(1.5) == long_text
+    assert texts.reason_since(2.5) is None
+    assert texts.add(2, "lost", 3.0, text_id=8, chunk_seq=1) is None  # chunk 0 missing
+    assert texts.reason_since(0.0) == long_text  # info texts never count as reasons
+
+
+@pytest.mark.parametrize("yaw_rad,axes", [(0.0, ("right", "back")), (1.1, ("right", "back")),
+                                          (-2.4, ("forward", "right"))])
+def test_landing_target_inverts_the_sim_cameras_projection(yaw_rad: float, axes) -> None:
+    import numpy as np
+
+    from services.gateway.landing_target import landing_target, pad_in_local_ned
+    from services.sim.camera_model import Mounting, make_intrinsics, project
+
+    vehicle = np.array([2.0, -1.0, -3.5])
+    pad = np.array([[2.6, -1.4, 0.0]])  # on the ground (z = 0), 3.5 m below the camera
+    # The sim's renderer geometry is the truth: where the pad appears in its image.
+    px = project(pad, vehicle, yaw_rad, Mounting(*axes), make_intrinsics(640, 480, 2.0))[0]
+    got = pad_in_local_ned((float(px[0]), float(px[1])), (640, 480), 2.0, axes, 3.5,
+                           tuple(vehicle), yaw_rad)
+    assert got[:3] == pytest.approx(tuple(pad[0]), abs=1e-6)
+    t = landing_target(12_345_000, got, 3.5)
+    assert (t.frame, t.position_valid, t.time_usec) == (1, 1, 12_345_000)  # PX4: LOCAL_NED only
+    assert t.distance == pytest.approx(float(np.linalg.norm(pad[0] - vehicle)), rel=1e-6)

@@ -115,7 +115,8 @@ def test_streams_forwards_and_falls_back_to_hold(
             assert (m.target_system, m.target_component) == (1, 1)
             assert (m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0)  # hold before any setpoint
         hb = ap.wait_for(lambda r: [m for _, m in r if m.get_type() == "HEARTBEAT"])[0]
-        assert (hb.get_srcSystem(), hb.get_srcComponent(), hb.type, hb.autopilot) == (1, 191, 18, 8)
+        # MAV_TYPE_GCS (6): PX4 sends STATUSTEXT only on links that have seen a GCS heartbeat.
+        assert (hb.get_srcSystem(), hb.get_srcComponent(), hb.type, hb.autopilot) == (1, 191, 6, 8)
         tel = telemetry.wait_for(lambda m: [t for t in m if t.phase is GatewayPhase.READY])[0]
         assert tel.height_agl_m == pytest.approx(3.5) and not tel.armed
 

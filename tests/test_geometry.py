@@ -28,9 +28,12 @@ def observe(H, w, h):
     return observation_from_corners(pts[:4], pts[4])
 
 
-def test_template_points_order():
+def test_template_points_order_pixel_centre_convention():
+    # Texel (0, 0) covers [-0.5, 0.5]^2: the outer corners are half a texel outside the
+    # first and last texel centres, the centre is the mean of the extreme texel centres.
     np.testing.assert_array_equal(
-        template_points(200, 100), [[0, 0], [200, 0], [200, 100], [0, 100], [100, 50]]
+        template_points(200, 100),
+        [[-0.5, -0.5], [199.5, -0.5], [199.5, 99.5], [-0.5, 99.5], [99.5, 49.5]],
     )
 
 
@@ -38,7 +41,7 @@ def test_identity_homography():
     pts = project(np.eye(3), template_points(512, 512))
     np.testing.assert_allclose(pts, template_points(512, 512))
     centroid, w, h, theta = observation_from_corners(pts[:4], pts[4])
-    np.testing.assert_allclose(centroid, [256.0, 256.0])
+    np.testing.assert_allclose(centroid, [255.5, 255.5])
     assert (w, h) == (512.0, 512.0)
     assert theta == pytest.approx(0.0, abs=1e-12)
 
@@ -46,18 +49,18 @@ def test_identity_homography():
 def test_pure_translation():
     H = np.array([[1.0, 0.0, 10.0], [0.0, 1.0, -5.0], [0.0, 0.0, 1.0]])
     centroid, w, h, theta = observe(H, 512, 512)
-    np.testing.assert_allclose(centroid, [266.0, 251.0])
+    np.testing.assert_allclose(centroid, [265.5, 250.5])
     assert w == pytest.approx(512.0) and h == pytest.approx(512.0)
     assert theta == pytest.approx(0.0, abs=1e-12)
 
 
 def test_rotation_30_and_scale_half_on_a_200x100_template():
     # By hand: x' = 0.5 (cos30 x - sin30 y) + 300, y' = 0.5 (sin30 x + cos30 y) + 200.
-    # Centre (100, 50): x' = 0.5 (86.60254 - 25) + 300 = 330.80127,
-    #                   y' = 0.5 (50 + 43.30127) + 200 = 246.650635.
+    # Centre (99.5, 49.5): x' = 0.5 (86.16953 - 24.75) + 300 = 330.709765,
+    #                      y' = 0.5 (49.75 + 42.86826) + 200 = 246.30913.
     # Edges scale by 0.5: O_w = 100, O_h = 50; the template x-axis turns by +30 deg.
     centroid, w, h, theta = observe(rotation_scale(30.0, 0.5, 300.0, 200.0), 200, 100)
-    np.testing.assert_allclose(centroid, [330.80127, 246.650635], atol=1e-5)
+    np.testing.assert_allclose(centroid, [330.709765, 246.30913], atol=1e-5)
     assert w == pytest.approx(100.0) and h == pytest.approx(50.0)
     assert theta == pytest.approx(30.0 * DEG)
 
@@ -175,3 +178,18 @@ def test_theta_is_the_4phi_mean_of_unequal_edges():
     expected = math.atan2(math.sin(40 * DEG), 3 + math.cos(40 * DEG)) / 4
     assert expected / DEG == pytest.approx(2.4215, abs=1e-4)
     assert theta == pytest.approx(expected, abs=1e-12)
+
+
+def test_a_45_degree_sheared_rhombus_is_rejected():
+    # x' = x + y on the unit square: interior angles 45 and 135 deg, aspect 1.41 (passes the
+    # aspect bound), convex and turning like the template: only the angle bound catches it.
+    sheared = np.array([[100.0, 100.0], [200.0, 100.0], [300.0, 200.0], [200.0, 200.0]])
+    reason = plausibility(sheared, 640, 480)
+    assert reason.startswith("sheared quad (interior angle 45 deg"), reason
+    assert plausibility(sheared, 640, 480, PlausibilityLimits(min_interior_angle_deg=40.0)) == ""
+    # a square seen 30 deg off-axis and turned 45 deg (a rhombus of 2 atan(cos 30) = 81 deg)
+    # is a real view and passes
+    k = math.cos(30 * DEG)
+    rhombus = np.array([[0.0, -1.0], [1.0 / k, 0.0], [0.0, 1.0], [-1.0 / k, 0.0]]) * 80 + 300
+    rhombus = rhombus[[3, 0, 1, 2]]
+    assert plausibility(rhombus, 640, 480) == ""

@@ -28,8 +28,8 @@ def test_precedence_defaults_yaml_env(tmp_path, monkeypatch) -> None:
     assert bus.zenoh_connect == ["tcp/127.0.0.1:7447"]  # default
     tracker = TrackerSettings()
     assert (tracker.lost_after_s, tracker.tracking_max_age_s) == (2.5, 0.5)
-    monkeypatch.setenv("PADLAND_TRACKER_R_DIAG", "[1, 2, 3, 4, 5]")
-    assert TrackerSettings().r_diag == [1, 2, 3, 4, 5]
+    monkeypatch.setenv("PADLAND_TRACKER_R_STD", "[1, 2, 3, 4, 5]")
+    assert TrackerSettings().r_std == [1, 2, 3, 4, 5]
 
 
 def test_endpoint_lists_from_env(monkeypatch) -> None:
@@ -61,10 +61,10 @@ def test_service_exits_2_naming_the_bad_value(tmp_path, router: Router) -> None:
     assert proc.returncode == 2
     assert "lost_after_s" in proc.stderr and "'soon'" in proc.stderr
     cfg = tmp_path / "t.yaml"
-    cfg.write_text("tracker:\n  q_diag: [1, 2]\n")
+    cfg.write_text("tracker:\n  q_accel: [1, 2]\n")
     proc = subprocess.run([sys.executable, "-m", "services.tracker", "--config", str(cfg)],
                           cwd=REPO, env=router.env(), capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "q_diag" in proc.stderr
+    assert proc.returncode == 2 and "q_accel" in proc.stderr
 
 
 def test_zenoh_config_file_replaces_the_built_in_config(tmp_path, router: Router,

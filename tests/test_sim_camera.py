@@ -10,6 +10,7 @@ import pytest
 
 from schemas.angles import fold_angle
 from services.sim.camera_model import (
+    SKY_BGR,
     Mounting,
     Renderer,
     corners_theta_rad,
@@ -145,3 +146,73 @@ def test_ground_keeps_its_scale_across_texture_levels() -> None:
     crop = cv2.resize(high[120:360, 160:480], (640, 480))
     blur = [cv2.GaussianBlur(x.astype(np.float32), (0, 0), 4).ravel() for x in (low, crop)]
     assert np.corrcoef(*blur)[0, 1] > 0.95
+
+
+# -- a camera on the body: tilt, lever arm, lens (truth: pinhole by hand, OpenCV) -------------
+
+
+def _red_centroid(img: np.ndarray) -> np.ndarray:
+    ys, xs = np.nonzero(_red_mask(img))
+    return np.array([xs.mean(), ys.mean()])
+
+
+@pytest.mark.parametrize(("roll_deg", "pitch_deg"), [(0.0, 8.0), (0.0, -10.0), (6.0, 0.0),
+                                                     (-9.0, 0.0)])
+def test_tilt_moves_the_rendered_pad_by_f_tan_tilt(roll_deg: float, pitch_deg: float) -> None:
+    # The point straight below a camera pitched up by p is behind its axis by h tan p: with the
+    # image y axis along body back it moves down by fy tan p; rolled right by r it is right of
+    # the axis, fx tan r (hand derivation of the pinhole, independent of the renderer).
+    renderer = Renderer(_solid_pad(64), 0.2, ground_seed=3)
+    vehicle = np.array([0.0, 0.0, -3.0])
+    level = _red_centroid(renderer.render(vehicle, 0.0, np.zeros(3), 0.0))
+    assert level == pytest.approx([K.cx_px, K.cy_px], abs=0.2)  # pixel i spans i +- 0.5
+    roll, pitch = math.radians(roll_deg), math.radians(pitch_deg)
+    tilted = _red_centroid(renderer.render(vehicle, 0.0, np.zeros(3), 0.0, roll, pitch))
+    want = np.array([K.fx_px * math.tan(roll), K.fy_px * math.tan(pitch)])
+    assert np.linalg.norm(want) > 18.0  # the 18-46 px for 5-10 deg
+    assert tilted - level == pytest.approx(want, abs=0.5)
+    truth = project(np.zeros((1, 3)), vehicle, 0.0, roll_rad=roll, pitch_rad=pitch)[0]
+    assert truth == pytest.approx([K.cx_px, K.cy_px] + want, abs=1e-9)
+
+
+def test_a_gimbal_ignores_tilt_and_the_lever_arm_shifts_the_view() -> None:
+    vehicle = np.array([0.0, 0.0, -2.0])
+    gimbal = Mounting(body_fixed=False)
+    uv = project(np.zeros((1, 3)), vehicle, 0.0, gimbal, K, roll_rad=0.2, pitch_rad=0.1)[0]
+    assert uv == pytest.approx([K.cx_px, K.cy_px])
+    # Camera 0.1 m forward of the centre: the point below the centre is 0.1 m behind it.
+    forward = Mounting(lever_arm_frd_m=(0.1, 0.0, 0.0))
+    uv = project(np.zeros((1, 3)), vehicle, 0.0, forward, K)[0]
+    assert uv == pytest.approx([K.cx_px, K.cy_px + K.fy_px * 0.1 / 2.0])
+
+
+def test_lens_distortion_matches_opencv_and_the_rendered_pad() -> None:
+    coefficients = (-0.03, 0.004, 0.001, -0.0005, 0.0)
+    k = make_intrinsics(distortion=coefficients)
+    assert k.distortion == coefficients
+    rng = np.random.default_rng(2)
+    points = np.column_stack([rng.uniform(-3, 3, 20), rng.uniform(-3, 3, 20), np.zeros(20)])
+    vehicle = np.array([0.2, -0.1, -3.0])
+    got = project(points, vehicle, 0.0, Mounting(), k)
+    # Level, yaw 0, x right / y back: camera coordinates are (east, -north, down) offsets.
+    rel = points - vehicle
+    cam = np.column_stack([rel[:, 1], -rel[:, 0], rel[:, 2]])
+    kmat = np.array([[k.fx_px, 0, k.cx_px], [0, k.fy_px, k.cy_px], [0, 0, 1.0]])
+    want, _ = cv2.projectPoints(cam, np.zeros(3), np.zeros(3), kmat, np.array(coefficients))
+    assert got == pytest.approx(want.reshape(-1, 2), abs=1e-6)
+    # The rendered pad near the image corner sits where the distorted projection says.
+    renderer = Renderer(_solid_pad(64), 0.3, ground_seed=4, intrinsics=k)
+    pad = np.array([-1.5, 2.5, 0.0])
+    seen = _red_centroid(renderer.render(vehicle, 0.0, pad, 0.0))
+    distorted = project(pad[None], vehicle, 0.0, Mounting(), k)[0]
+    pinhole = project(pad[None], vehicle, 0.0, Mounting(), K)[0]
+    assert np.linalg.norm(distorted - pinhole) > 3.0
+    assert seen == pytest.approx(distorted, abs=0.3)
+
+
+def test_beyond_the_horizon_is_sky() -> None:
+    renderer = Renderer(_solid_pad(), 1.0, ground_seed=5)
+    img = renderer.render(np.array([0.0, 0.0, -3.0]), 0.0, np.zeros(3), 0.0, 0.0,
+                          math.radians(60.0))  # nose up 60 deg: the top of the view sees sky
+    sky = np.all(img == SKY_BGR, axis=2)
+    assert sky[0].all() and not sky[-1].any()

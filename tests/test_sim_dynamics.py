@@ -106,3 +106,68 @@ def test_bad_parameters_are_refused() -> None:
         DynamicsParams(tau_xy_s=0.0)
     with pytest.raises(ValueError, match="dt_s"):
         Dynamics().step(float("nan"))
+
+
+# -- attitude, drag, wind (truth: hand calculations from the model's physics) ----------------
+
+
+def _realistic(**kw) -> DynamicsParams:
+    base = dict(attitude_tau_s=0.12, max_tilt_rad=math.radians(35.0), drag_linear_1ps=0.3,
+                drag_quadratic_1pm=0.02, vel_i_gain_1ps2=0.4)
+    return DynamicsParams(**(base | kw))
+
+
+class _SteadyWind:
+    def __init__(self, ned_mps: tuple[float, float, float]) -> None:
+        self.ned = np.array(ned_mps)
+
+    def advance(self, dt_s: float) -> np.ndarray:
+        return self.ned.copy()
+
+
+def test_tilt_follows_a_saturated_setpoint_with_the_attitude_time_constant() -> None:
+    params = _realistic(drag_linear_1ps=0.0, drag_quadratic_1pm=0.0, vel_i_gain_1ps2=0.0)
+    dyn = Dynamics(params, VehicleState(position_ned_m=np.array([0.0, 0.0, -20.0]), armed=True))
+    cmd = VelocityCommand(vx_mps=12.0, body=True)  # 12 / 0.35 s = 34 m/s^2: beyond the limit
+    dyn.step(params.attitude_tau_s, cmd)
+    # tan(tilt) = tan(35 deg) (1 - e^-1) after one time constant; forward is nose down.
+    assert math.tan(-dyn.state.pitch_rad) == pytest.approx(
+        math.tan(math.radians(35.0)) * (1 - math.exp(-1)), rel=1e-3)
+    assert dyn.state.roll_rad == pytest.approx(0.0, abs=1e-12)
+    dyn.step(1.0, cmd)
+    assert -dyn.state.pitch_rad == pytest.approx(math.radians(35.0), rel=1e-4)
+    # At the limit the horizontal acceleration is g tan(35 deg) (no drag, height held).
+    dyn.step(0.05, cmd)
+    assert dyn.state.accel_ned_mps2[0] == pytest.approx(GRAVITY_MPS2 * math.tan(
+        math.radians(35.0)), rel=0.01)
+
+
+def test_drag_sets_the_terminal_speed_without_integral_action() -> None:
+    params = _realistic(vel_i_gain_1ps2=0.0)
+    dyn = Dynamics(params, VehicleState(position_ned_m=np.array([0.0, 0.0, -20.0]), armed=True))
+    for _ in range(400):
+        dyn.step(0.05, VelocityCommand(vx_mps=2.0, vz_mps=0.0))
+    # Steady: (2 - v) / tau = (c1 + c2 v) v  ->  c2 v^2 + (c1 + 1/tau) v - 2/tau = 0.
+    a, b, c = 0.02, 0.3 + 1 / 0.35, -2.0 / 0.35
+    v = (-b + math.sqrt(b * b - 4 * a * c)) / (2 * a)
+    assert dyn.state.velocity_ned_mps[0] == pytest.approx(v, rel=1e-3)
+    assert v < 1.85  # drag costs more than 7 % of the commanded speed
+
+
+def test_hovering_in_wind_leans_into_it_and_holds_with_integral_action() -> None:
+    params = _realistic()
+    wind = _SteadyWind((0.0, 3.0, 0.0))  # blowing towards the east
+    dyn = Dynamics(params, VehicleState(position_ned_m=np.array([0.0, 0.0, -10.0]), armed=True),
+                   wind=wind)
+    for _ in range(1200):
+        dyn.step(0.05, VelocityCommand())
+    drag_mps2 = (0.3 + 0.02 * 3.0) * 3.0  # at zero ground speed the airspeed is the wind
+    assert dyn.state.roll_rad == pytest.approx(-math.atan(drag_mps2 / GRAVITY_MPS2), abs=1e-3)
+    assert np.linalg.norm(dyn.state.velocity_ned_mps) < 1e-3
+    assert abs(dyn.state.pitch_rad) < 1e-6
+
+
+def test_ideal_params_keep_the_exact_first_order_lag() -> None:
+    dyn = _airborne()
+    dyn.step(0.35, VelocityCommand(vy_mps=1.0))
+    assert dyn.state.velocity_ned_mps[1] == pytest.approx(1 - math.exp(-1), rel=1e-9)

@@ -128,3 +128,30 @@ def test_gateway_style_mission_over_udp(mav_pair) -> None:
                   and not m.base_mode & 128, stream_setpoints=True)
     assert hb.custom_mode == 0x06040000 and hb.system_status == 3
     assert sim.link.received > 10 and sim.link.sent > 50
+
+
+def test_a_datagram_packed_with_commands_is_drained_in_bounded_polls() -> None:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from services.sim import mavlink_link
+
+    port = free_port(socket.SOCK_DGRAM)
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}")
+    try:
+        sender = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+        n = 500  # 500 COMMAND_LONG (41 bytes each) in one 20.5 kB datagram
+        packed = b"".join(sender.command_long_encode(1, 1, 12345, 0, i, 0, 0, 0, 0, 0, 0)
+                          .pack(sender) for i in range(n))
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+            raw.sendto(packed, ("127.0.0.1", port))
+        limit = mavlink_link.MAX_MESSAGES_PER_POLL
+        got = link.poll(WAIT_S)
+        assert len(got) == limit and link.pending  # the limit counts messages, not datagrams
+        while link.pending:
+            batch = link.poll(0.0)
+            assert 0 < len(batch) <= limit
+            got += batch
+        assert [m.param1 for m in got] == list(range(n))  # all of them, in order, none lost
+        assert link.bad_data == 0
+    finally:
+        link.close()

@@ -12,6 +12,7 @@ from schemas import FlightMode, LandedState
 from services.sim.camera_model import make_intrinsics
 from services.sim.dynamics import Dynamics, DynamicsParams, VehicleState
 from services.sim.px4 import Px4Params, Px4StandIn, custom_mode
+from services.sim.px4_streams import ONBOARD_RATES_HZ, LinkStreams
 
 NAN = math.nan
 GCS = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)  # the gateway's identity
@@ -40,6 +41,7 @@ class Flight:
     """A stand-in and a sim clock stepping in 50 ms frames."""
 
     def __init__(self, params: Px4Params | None = None, yaw_rad: float = 0.0) -> None:
+        params = params or Px4Params(estimator_ready_s=0.0)
         self.px4 = Px4StandIn(Dynamics(DynamicsParams(), VehicleState(yaw_rad=yaw_rad)), params)
         self.t_s = 0.0
         self.k = 0
@@ -50,8 +52,12 @@ class Flight:
     def result(self, msg) -> int:
         replies = self.send(msg)
         acks = [r for r in replies if r.get_type() == "COMMAND_ACK"]
-        assert len(acks) == 1 and acks[0].command == msg.command
-        return acks[0].result
+        assert all(a.command == msg.command for a in acks)
+        if msg.command == 176:  # PX4: the receiver's ACCEPTED, then commander's verdict
+            assert len(acks) == 2 and acks[0].result == mavlink.MAV_RESULT_ACCEPTED
+        else:
+            assert len(acks) == 1
+        return acks[-1].result
 
     def run(self, duration_s: float, stream: bool = False, until=None, **sp) -> list:
         """Advance in frames (optionally streaming a setpoint each frame); returns streams."""
@@ -100,7 +106,7 @@ def test_every_command_gets_one_ack_even_with_nan_params(cmd: int) -> None:
     f = Flight()
     replies = f.send(command(cmd))  # all params NaN
     acks = [r for r in replies if r.get_type() == "COMMAND_ACK"]
-    assert len(acks) == 1
+    assert len(acks) == (2 if cmd == 176 else 1)  # DO_SET_MODE: receiver's + commander's
     assert acks[0].command == cmd
     assert (acks[0].target_system, acks[0].target_component) == (1, 191)
     if cmd in (31000, 12345, 246):
@@ -122,7 +128,8 @@ def test_arm_rules_and_repeated_commands() -> None:
     assert f.px4.armed
     f.result(command(22, *[NAN] * 6, 491.0))
     f.run(20, until=lambda f: f.px4.flight_mode is FlightMode.AUTO_LOITER)
-    assert f.result(command(400, 0)) == mavlink.MAV_RESULT_DENIED  # no disarm in the air
+    # No disarm in the air: commander's TRANSITION_DENIED is TEMPORARILY_REJECTED.
+    assert f.result(command(400, 0)) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
     assert f.px4.armed
     assert f.result(command(400, 0, 21196)) == mavlink.MAV_RESULT_ACCEPTED  # forced
     assert not f.px4.armed
@@ -141,7 +148,8 @@ def test_offboard_needs_a_fresh_setpoint_stream() -> None:
     assert f.result(command(176, 1, 6)) == mavlink.MAV_RESULT_ACCEPTED
     assert f.px4.flight_mode is FlightMode.OFFBOARD
     assert f.result(command(176, 1, 6, confirmation=1)) == mavlink.MAV_RESULT_ACCEPTED
-    assert f.result(command(176, 0, 6)) == mavlink.MAV_RESULT_DENIED  # custom mode flag missing
+    # Custom mode flag missing: PX4 SIH answered ACCEPTED then TEMPORARILY_REJECTED.
+    assert f.result(command(176, 0, 6)) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 
 
 def test_yaw_rate_only_and_unsupported_frame_setpoints_do_not_count() -> None:
@@ -154,7 +162,7 @@ def test_yaw_rate_only_and_unsupported_frame_setpoints_do_not_count() -> None:
     assert f.px4.last_setpoint_time_boot_ms == int(round(f.t_s * 1000))  # still recorded
 
 
-def test_offboard_follows_body_velocity_then_fails_over_to_loiter() -> None:
+def test_offboard_follows_body_velocity_then_fails_over_to_rtl_and_back() -> None:
     f = Flight(yaw_rad=math.pi / 2)  # facing east
     f.airborne()
     f.run(0.2, stream=True)
@@ -166,9 +174,14 @@ def test_offboard_follows_body_velocity_then_fails_over_to_loiter() -> None:
     f.run(0.95)
     assert f.px4.flight_mode is FlightMode.OFFBOARD
     f.run(0.2)
-    assert f.px4.flight_mode is FlightMode.AUTO_LOITER
-    f.run(5.0)
-    assert np.linalg.norm(f.px4.dynamics.state.velocity_ned_mps) < 0.05  # holding
+    # COM_OBL_RC_ACT 0 without RC: AUTO.RTL, climbing, system_status CRITICAL (PX4 SIH).
+    assert f.px4.flight_mode is FlightMode.AUTO_RTL
+    assert f.px4.heartbeat().system_status == mavlink.MAV_STATE_CRITICAL
+    z0 = f.z
+    f.run(2.0)
+    assert f.z < z0 - 2.0  # climbing toward RTL_RETURN_ALT
+    f.run(0.1, stream=True)  # setpoints are back: PX4 returns to OFFBOARD by itself
+    assert f.px4.flight_mode is FlightMode.OFFBOARD
 
 
 def test_takeoff_climbs_to_the_amsl_target_then_loiters() -> None:
@@ -246,6 +259,25 @@ def test_streams_rates_stamps_and_contents() -> None:
     assert ext.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
 
 
+def test_a_frame_instant_pose_outside_the_stream() -> None:
+    """Lockstep's pose at each frame: sent unless the stream sent one at that very instant."""
+    f = Flight()
+    lp = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    streams = LinkStreams(ONBOARD_RATES_HZ)
+
+    def poses(msgs: list) -> list[int]:
+        return [m.time_boot_ms for m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
+
+    assert poses(streams.due(0.0, f.px4.build, [])) == [0]
+    assert streams.sample(lp, 0.0, f.px4.build) == []  # the stream's is that instant's
+    assert poses(streams.sample(lp, 0.0, f.px4.build, again=True)) == [0]
+    assert poses(streams.due(0.04, f.px4.build, [])) == [40]  # the one due at 33.3 ms
+    assert poses(streams.sample(lp, 0.05, f.px4.build)) == [50]  # 30 Hz: none at 50 ms
+    # The stream keeps its own phase (every 1/30 s from 0): due at 66.7 ms, not 83.3 ms.
+    assert poses(streams.due(0.06, f.px4.build, [])) == []
+    assert poses(streams.due(0.067, f.px4.build, [])) == [67]
+
+
 def test_request_message_and_interval() -> None:
     f = Flight()
     f.run(0.5)
@@ -260,3 +292,47 @@ def test_request_message_and_interval() -> None:
 def test_intrinsics_default_matches_gazebo_camera() -> None:
     k = make_intrinsics()
     assert k.fx_px == pytest.approx(320 / math.tan(1.0))
+
+
+def landing_target(x: float, y: float, z: float, frame: int = mavlink.MAV_FRAME_LOCAL_NED,
+                   valid: int = 1):
+    return _rx(GCS.landing_target_encode(0, 0, frame, 0.0, 0.0, 0.0, 0.0, 0.0, x, y, z,
+                                         [1.0, 0.0, 0.0, 0.0], 0, valid))
+
+
+def test_precision_land_on_landing_target() -> None:
+    f = Flight()
+    f.airborne(4.0)
+    pad = (1.2, -0.7, 0.0)  # on the ground (z = 0), not under the vehicle
+    f.send(landing_target(*pad))
+    assert f.result(command(23)) == mavlink.MAV_RESULT_ACCEPTED  # PX4's NAV_PRECLAND
+    assert f.px4.flight_mode is FlightMode.AUTO_PRECLAND
+    assert f.px4.landed_state is LandedState.LANDING
+    states = set()
+
+    def feed(fl: Flight) -> bool:
+        fl.send(landing_target(*pad))  # 20 Hz, every frame
+        states.add(fl.px4.precland.state)
+        return not fl.px4.armed
+
+    f.run(60, until=feed)
+    assert not f.px4.armed and f.px4.dynamics.state.on_ground
+    xy = f.px4.dynamics.state.position_ned_m[:2]
+    assert np.hypot(xy[0] - pad[0], xy[1] - pad[1]) < 0.2  # PLD_HACC_RAD
+    assert {"horizontal_approach", "descend_above_target", "final_approach"} <= states
+
+
+def test_precision_land_searches_then_falls_back_without_a_target() -> None:
+    f = Flight(Px4Params(estimator_ready_s=0.0, pld_srch_alt_m=6.0, pld_srch_tout_s=3.0,
+                         pld_max_srch=1))
+    f.airborne(3.0)
+    # A target in a frame PX4 does not take is refused with a STATUSTEXT and never used.
+    f.send(landing_target(0.0, 0.0, 0.0, frame=mavlink.MAV_FRAME_BODY_FRD))
+    text = f.px4.texts[-1].text
+    assert "coordinate frame not supported" in (text.decode() if isinstance(text, bytes)
+                                                 else text)
+    assert f.result(command(176, 1, 4, 9)) == mavlink.MAV_RESULT_ACCEPTED  # DO_SET_MODE 4/9
+    f.run(1.5)
+    assert f.px4.precland.state == "search" and f.z < -4.0  # climbing to PLD_SRCH_ALT
+    f.run(60, until=lambda fl: not fl.px4.armed)
+    assert f.px4.precland.state == "fallback" and not f.px4.armed  # landed where it was

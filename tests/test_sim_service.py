@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import socket
@@ -35,9 +36,12 @@ def client(monkeypatch):
         conn.close()
 
 
-def start_sim(services, client, **env: str):
+def start_sim(services, client, overrides: dict | None = None, **env: str):
+    """The ideal scenario (exact stamps, no drops) at 320x240 with ``overrides``."""
+    overrides = {"camera.width_px": 320, "camera.height_px": 240, **(overrides or {})}
     return services("sim", PADLAND_SIM_MAVLINK_CONNECTION=client.sim_connection,
-                    PADLAND_SIM_CAMERA_WIDTH_PX="320", PADLAND_SIM_CAMERA_HEIGHT_PX="240",
+                    PADLAND_SIM_SCENARIO="ideal",
+                    PADLAND_SIM_SCENARIO_OVERRIDES=json.dumps(overrides),
                     PADLAND_SIM_LOCKSTEP_TIMEOUT_S="60", **env)
 
 
@@ -66,7 +70,7 @@ def test_frames_and_ground_truth_share_stamps(services, recorders, client) -> No
     frames = recorders.record(keys.FRAME, Frame)
     truths = recorders.record(keys.GROUND_TRUTH, GroundTruth)
     clocks = recorders.record(keys.SIM_CLOCK, Clock)
-    start_sim(services, client, PADLAND_SIM_PAD_YAW_RAD="0.3", PADLAND_SIM_VEHICLE_YAW_RAD="0.0")
+    start_sim(services, client, {"start.pad_yaw_rad": 0.3, "start.vehicle_yaw_rad": 0.0})
     got = frames.wait_count(4)
     stamps = [f.header.stamp_ns for f in got]
     assert all(b - a == PERIOD_MS * 1_000_000 for a, b in zip(stamps, stamps[1:], strict=False))
@@ -99,7 +103,17 @@ def test_lockstep_advances_one_period_per_answered_frame(services, recorders, cl
         raw.sendto(b"\xfd\x09\x00\x00\x00\x01\x01\x00\x00\x00garbage", sim_addr)
     sim_time_ms(client)
 
-    send_setpoint(client, 2**32 - 1)  # the first setpoint engages lockstep; it answers no frame
+    # A setpoint alone (any client's) does not engage lockstep: the sim stays in real time.
+    send_setpoint(client, 2**32 - 1)
+    t0 = sim_time_ms(client)
+    recv(client, lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
+    recv(client, lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
+    assert sim_time_ms(client) > t0 + 500  # two heartbeats later, time went on by itself
+    # The gateway's handshake, answered in kind; its next setpoint engages lockstep.
+    client.mav.named_value_int_send(0, b"PADLAND_LS", 1)
+    recv(client, lambda m: m.get_type() == "NAMED_VALUE_INT" and m.name == "PADLAND_LS"
+         and m.value == 1)
+    send_setpoint(client, 2**32 - 1)  # it answers no frame
     waiting = status.wait_for(lambda m: next((s.detail["lockstep_waiting_ms"] for s in m
                                              if s.detail.get("lockstep_waiting_ms", -1) >= 0),
                                             None))
@@ -115,11 +129,40 @@ def test_lockstep_advances_one_period_per_answered_frame(services, recorders, cl
     stamps = sorted({f.header.stamp_ns for f in frames.messages})
     assert stamps[-1] == waiting * 1_000_000  # nothing beyond the unanswered frame
     assert all(b - a == PERIOD_MS * 1_000_000 for a, b in zip(stamps, stamps[1:], strict=False))
-    last = status.wait_for(lambda m: m[-1] if m[-1].detail["frames"] >= 6 else None)
+    # 1 foreign + 1 engaging + 4 x 2 in lockstep (counted when the waiting frame ends).
+    last = status.wait_for(lambda m: m[-1] if m[-1].detail["setpoints_valid"] >= 9 else None)
     assert last.detail["lockstep_timeouts"] == 0
     assert last.detail["lockstep_engaged"] == 1
     assert last.detail["mavlink_bad"] >= 1
-    assert last.detail["setpoints_valid"] >= 9
+
+
+def test_lockstep_answers_jittered_stamps_and_skips_dropped_frames(services, recorders,
+                                                                   client) -> None:
+    frames = recorders.record(keys.FRAME, Frame)
+    truths = recorders.record(keys.GROUND_TRUTH, GroundTruth)
+    status = recorders.record(keys.status_key(recorders.vehicle, "sim"), ServiceStatus)
+    start_sim(services, client, {"camera.drop_probability": 0.3, "camera.stamp_jitter_s": 0.002})
+    recv(client, lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
+    # The gateway's lockstep request (where the sim asks for one; ignored where it does not),
+    # then the setpoint that engages lockstep.
+    client.mav.named_value_int_send(0, b"PADLAND_LS", 1)
+    send_setpoint(client, 2**32 - 1)
+    answered: set[int] = set()
+    deadline = time.monotonic() + WAIT_S
+    while len(answered) < 12 and time.monotonic() < deadline:
+        for f in [f for f in frames.messages if f.header.stamp_ns not in answered]:
+            send_setpoint(client, f.header.stamp_ns // 1_000_000)  # the frame's own stamp
+            answered.add(f.header.stamp_ns)
+        frames.wait_for(lambda m: any(f.header.stamp_ns not in answered for f in m) or None)
+    stamps = sorted(answered)
+    assert len(stamps) >= 12
+    # Jittered stamps (not whole periods), and lockstep never waited on a dropped frame.
+    assert any(st % (PERIOD_MS * 1_000_000) for st in stamps)
+    last = status.wait_for(lambda m: m[-1] if m and m[-1].detail["frames_dropped"] >= 1 else None)
+    assert last.detail["lockstep_timeouts"] == 0 and last.detail["lockstep_engaged"] == 1
+    # Every frame has its truth, dropped ones too, under the stamp it would have carried.
+    truth_stamps = {t.header.stamp_ns for t in truths.messages}
+    assert set(stamps) <= truth_stamps and len(truth_stamps) > len(set(stamps))
 
 
 @pytest.mark.parametrize("how", ["argument", "env"])

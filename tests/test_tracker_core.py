@@ -9,7 +9,14 @@ from filterpy.kalman import KalmanFilter
 from schemas.angles import fold_angle
 from schemas.messages import TrackStatus
 from services.tracker import track
-from services.tracker.kalman import H, predict, transition, update, wrap_theta_residual
+from services.tracker.kalman import (
+    H,
+    predict,
+    transition,
+    update,
+    white_noise_acceleration_q,
+    wrap_theta_residual,
+)
 from services.tracker.track import PadTrack, TrackParams
 
 DEG = math.pi / 180.0
@@ -64,11 +71,10 @@ def test_theta_residual_is_wrapped():
 
 def test_track_matches_filterpy_over_200_steps_with_varying_dt():
     rng = np.random.default_rng(7)
-    p = TrackParams()
+    p = TrackParams(gate_chi2=None)  # filterpy has no gate
     trk = PadTrack(p)
     kf = KalmanFilter(dim_x=10, dim_z=5)
     kf.H = H.copy()
-    kf.Q = p.Q.copy()
     kf.R = p.R.copy()
     stamp_s = 100.0
     truth = np.array([320.0, 240.0, 120.0, 118.0, 0.1])
@@ -86,11 +92,12 @@ def test_track_matches_filterpy_over_200_steps_with_varying_dt():
             kf.P = p.P0.copy()
         else:
             kf.F = transition(dt_s)
+            kf.Q = white_noise_acceleration_q(dt_s, p.q_accel)
             kf.predict()
             if z is not None:
                 kf.update(z)
-        np.testing.assert_allclose(est.x, kf.x, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(est.P, kf.P, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(est.x, kf.x, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(est.P, kf.P, rtol=1e-12, atol=1e-9)
         assert est.status in ("tracking", "coasting")
     assert abs(truth[4]) < math.pi / 4  # no wrap in this sequence: filterpy has none
 
@@ -166,8 +173,8 @@ def test_coasting_prediction_uses_the_real_gap():
 def test_irregular_stamps_are_honoured():
     # A target moving at 40 px/s sampled with irregular stamps; the model has to do the work
     # (noisy position, confident motion), so a filter using the wrong dt is biased.
-    p = TrackParams(Q=np.diag([1e-3] * 5 + [1e-2] * 5), R=np.diag([4.0] * 4 + [1e-2]),
-                    P0=np.diag([4.0] * 5 + [400.0] * 5))
+    p = TrackParams(q_accel=np.full(5, 0.1), R=np.diag([4.0] * 4 + [1e-2]),
+                    P0=np.diag([4.0] * 5 + [400.0] * 5), gate_chi2=None)
     rng = np.random.default_rng(3)
     dts = rng.choice([0.02, 0.2], size=300)  # a mix of fast and slow frames
     stamps = np.cumsum(dts)
@@ -193,8 +200,8 @@ def test_irregular_stamps_are_honoured():
 def test_gate_rejects_outliers_when_enabled():
     z = np.array([100.0, 50.0, 80.0, 80.0, 0.0])
     outlier = z + np.array([200.0, 0, 0, 0, 0])
-    for gate, accepted in ((None, True), (5.0, False)):
-        trk = PadTrack(TrackParams(gate_mahalanobis=gate))
+    for gate, accepted in ((None, True), (25.0, False)):
+        trk = PadTrack(TrackParams(gate_chi2=gate))
         for i in range(5):
             trk.step(i * 0.05, z)
         est = trk.step(0.25, outlier)
@@ -211,8 +218,8 @@ def test_status_strings_match_the_schema():
 
 
 def test_bad_params_and_inputs_are_refused():
-    with pytest.raises(ValueError, match="Q"):
-        TrackParams(Q=np.eye(3))
+    with pytest.raises(ValueError, match="q_accel"):
+        TrackParams(q_accel=np.eye(3))
     with pytest.raises(ValueError, match="lost_after_s"):
         TrackParams(tracking_max_age_s=2.0, lost_after_s=1.0)
     with pytest.raises(ValueError, match="z must be"):

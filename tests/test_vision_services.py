@@ -45,8 +45,10 @@ def test_detector_and_tracker_processes(services, peer, router, recorders) -> No
     states = recorders.record(keys.TRACK_STATE, TrackState)
     det_status = recorders.record(keys.status_key(router.vehicle, "detector"), ServiceStatus)
     trk_status = recorders.record(keys.status_key(router.vehicle, "tracker"), ServiceStatus)
-    detector = services("detector")
-    tracker = services("tracker")
+    # Sim clock, never ticking here (0 ns): the frames' sim-time stamps are within its
+    # max_time_jump_s, where a wall clock would reject them as 56 years old.
+    detector = services("detector", PADLAND_CLOCK="sim")
+    tracker = services("tracker", PADLAND_CLOCK="sim")
     period_ns = 50_000_000
     # Frames one at a time, each after the previous observation (the detector keeps only the
     # newest frame, so a burst would legitimately be thinned).

@@ -15,8 +15,8 @@ from services.camera.sources import FrameSource, SourceError, open_source
 from services.runtime import (
     Bus,
     BusSettings,
+    open_session,
     start_service,
-    zenoh_config,
 )
 
 log = logging.getLogger("padland.camera")
@@ -48,7 +48,8 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: CameraSetti
                 image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
             if intrinsics is None:
                 intrinsics = intrinsics_for(settings, image.shape[1], image.shape[0])
-            frames.put(Frame.from_image(bus.header(stamp_ns, time.time_ns()), image, intrinsics))
+            frames.put(Frame.from_image(bus.header(stamp_ns, time.time_ns()), image, intrinsics,
+                                        settings.jpeg_quality))
             if period_s:
                 next_due += period_s
                 # Waiting on the stop event paces the source and still reacts to SIGTERM at once.
@@ -69,7 +70,7 @@ def main() -> int:
         log_.error("%s", exc)
         return EXIT_SOURCE_ERROR
     try:
-        with zenoh.open(zenoh_config(bus_settings)) as session:
+        with open_session(bus_settings) as session:
             return run(session, bus_settings, settings, source, stop)
     except SourceError as exc:
         log_.error("%s", exc)

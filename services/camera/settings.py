@@ -20,6 +20,8 @@ class CameraSettings(ServiceSettings):
     rate_hz: float | None = Field(default=None, gt=0.0, le=1000.0)
     loop: bool = False
     encoding: Literal["bgr8", "mono8"] = "bgr8"
+    # Published as JPEG of this quality (1-100; 0: raw): for a detector on another machine.
+    jpeg_quality: int = Field(default=0, ge=0, le=100)
     hfov_rad: float = Field(default=2.0, gt=0.0, lt=3.1)
     fx_px: float | None = Field(default=None, gt=0.0)
     fy_px: float | None = Field(default=None, gt=0.0)

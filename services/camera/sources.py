@@ -53,15 +53,21 @@ class VideoSource:
     def frames(self) -> Iterator[np.ndarray]:
         """Yield frames; a file ends (or loops); a live source tolerates a few failed reads."""
         failures = 0
+        delivered = 0
         while True:
             ok, image = self._cap.read()
             if ok:
                 failures = 0
+                delivered += 1
                 yield image
                 continue
             if self._is_file:
+                if delivered == 0:
+                    raise SourceError(f"video file {self._spec!r} opened but no frame could be "
+                                      "read from it (corrupt, empty or an unsupported codec)")
                 if not self._loop:
                     return
+                delivered = 0
                 self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
                 continue
             failures += 1

@@ -87,12 +87,14 @@ class Pid:
         """Whether a previous sample exists (so the next update uses ``dt_s``)."""
         return self._e_prev is not None
 
-    def update(self, error: float, dt_s: float) -> float:
+    def update(self, error: float, dt_s: float, integrate: bool = True) -> float:
         """Advance one sample and return the clamped output u_k.
 
         Args:
             error: e_k, setpoint minus measurement.
             dt_s: time since the previous sample [s]; ignored on the first sample.
+            integrate: False holds the integral where it is (integral separation: the caller
+                integrates only near the setpoint, so a large approach does not wind it up).
 
         Raises:
             ValueError: if ``error`` is not finite, or ``dt_s`` is not finite and > 0 on a
@@ -107,7 +109,8 @@ class Pid:
             if not (math.isfinite(dt_s) and dt_s > 0.0):
                 raise ValueError(f"dt_s must be finite and > 0, got {dt_s!r}")
             # i_k = i_{k-1} + ki*T/2*(e_k + e_{k-1})
-            integral = self.integral + g.ki * dt_s / 2.0 * (error + self._e_prev)
+            integral = self.integral + (g.ki * dt_s / 2.0 * (error + self._e_prev)
+                                        if integrate else 0.0)
             # d_k = a*d_{k-1} + b*(e_k - e_{k-1})
             a = (2.0 * g.tau_d_s - dt_s) / (2.0 * g.tau_d_s + dt_s)
             b = 2.0 * g.kd / (2.0 * g.tau_d_s + dt_s)
@@ -126,35 +129,3 @@ class Pid:
         self.output = min(max(unclamped, self.u_min), self.u_max)
         self.saturated = self.output != unclamped
         return self.output
-
-
-@dataclass(frozen=True)
-class GainPreset:
-    """Gains for the x/y velocity loops and the yaw loop.
-
-    ``xy`` maps a centring error [px] to a velocity [m/s] (at the reference height when the
-    controller scales by height); ``yaw`` maps the heading error [rad] to a yaw rate [rad/s].
-    """
-
-    name: str
-    xy: PidGains
-    yaw: PidGains
-
-
-# fx = 205.5 px (640 px over 2.0 rad HFOV); reference height 4 m: 1 m offset = 51.4 px, so the
-# metric loop gain is K = kp * fx / h_ref = kp * 51.4 [1/s]. Chosen with the kinematic closed
-# loop in tests/test_controller_landing.py (first-order velocity lag 0.35 s, one frame of delay
-# at 20 Hz, 0.5-1 px noise), 150 px initial offset, height-scaled errors:
-#   p:   K = 0.69/s, critically damped with the 0.35 s lag (K = 1/(4*lag) = 0.71): settles to
-#        5 px in ~4.3 s from 4 m, overshoot < 2 px;
-#   pd:  K = 1.0/s with kd/kp = 0.13 s of damping: ~3.9 s from 4 m, overshoot < 2 px;
-#   pid: the PD at K = 0.9/s plus a slow integral (T_i = kp/ki = 58 s) for a steady wind
-#        offset; larger ki (>= 0.001) made the approach overshoot and creep (settling > 14 s).
-# Yaw: theta is measured directly in rad, K_yaw = kp; limited by max_yaw_rate_radps.
-PRESETS: dict[str, GainPreset] = {
-    "p": GainPreset("p", xy=PidGains(kp=0.0135), yaw=PidGains(kp=0.7)),
-    "pd": GainPreset("pd", xy=PidGains(kp=0.0195, kd=0.0025, tau_d_s=0.1),
-                     yaw=PidGains(kp=1.0, kd=0.05, tau_d_s=0.1)),
-    "pid": GainPreset("pid", xy=PidGains(kp=0.0175, ki=0.0003, kd=0.0025, tau_d_s=0.1),
-                      yaw=PidGains(kp=0.9, ki=0.02, kd=0.05, tau_d_s=0.1)),
-}

@@ -1,44 +1,56 @@
-"""Detector shell: newest frame in, one observation out."""
+"""Detector shell: newest frame in, one observation out; the tracker's state as the prior."""
 
 from __future__ import annotations
 
 import threading
+import time
 
 import zenoh
 
-from schemas import Frame, Observation, keys
+from schemas import Frame, Observation, TrackState, TrackStatus, keys
 from services.assets import DEFAULT_PAD_PATH, load_pad
-from services.detector.detector import Detection, DetectorParams, PadDetector
+from services.detector.backends import Backend, BackendParams, Prior, make_backend, prior_from_state
+from services.detector.detector import Detection, DetectorParams
 from services.detector.geometry import PlausibilityLimits
 from services.detector.settings import DetectorSettings
 from services.runtime import (
     Bus,
     BusSettings,
+    open_session,
     start_service,
-    zenoh_config,
 )
 
 EXIT_TEMPLATE_ERROR = 2
+NS_PER_S = 1e9
 
 
-def params_from(settings: DetectorSettings) -> DetectorParams:
+def params_from(settings: DetectorSettings) -> BackendParams:
     """The core's parameters from the service settings."""
-    return DetectorParams(
+    feature = DetectorParams(
         method=settings.method, ratio=settings.ratio, min_matches=settings.min_matches,
         min_inliers=settings.min_inliers, ransac_reproj_px=settings.ransac_reproj_px,
         max_features=settings.max_features,
         sift_contrast_threshold=settings.sift_contrast_threshold,
-        robust_method=settings.robust_method,
+        robust_method=settings.robust_method, norm=settings.norm, matcher=settings.matcher,
+        template_max_side_px=settings.template_max_side_px,
         limits=PlausibilityLimits(min_area_frac=settings.min_area_frac,
                                   max_area_frac=settings.max_area_frac,
-                                  max_aspect=settings.max_aspect))
+                                  max_aspect=settings.max_aspect,
+                                  min_interior_angle_deg=settings.min_interior_angle_deg))
+    return BackendParams(
+        feature=feature, roi_margin_frac=settings.roi_margin_frac,
+        track_pad_px=settings.track_pad_px,
+        direct_min_correlation=settings.direct_min_correlation,
+        global_min_correlation=settings.global_min_correlation,
+        fiducial_dictionary=settings.fiducial_dictionary, fiducial_ids=settings.fiducial_ids)
 
 
-def observation(bus: Bus, frame: Frame, det: Detection, method: str) -> Observation:
+def observation(bus: Bus, frame: Frame, det: Detection, detector: str) -> Observation:
     """The wire message for one detection, stamped like its frame."""
     header = bus.header(frame.header.stamp_ns, frame.header.source_wall_ns)
-    common = dict(header=header, detector=method, image_width_px=frame.width_px,
-                  image_height_px=frame.height_px, matches=det.matches, inliers=det.inliers)
+    common = dict(header=header, detector=detector, image_width_px=frame.width_px,
+                  image_height_px=frame.height_px, matches=det.matches, inliers=det.inliers,
+                  intrinsics=frame.intrinsics)
     if not det.valid:
         return Observation(valid=False, reason=det.reason[:200], **common)
     assert det.corners_px is not None and det.centroid_px is not None
@@ -50,17 +62,61 @@ def observation(bus: Bus, frame: Frame, det: Detection, method: str) -> Observat
         **common)
 
 
+def prior_for(state: TrackState | None, frame: Frame, max_age_s: float) -> Prior | None:
+    """The tracker's prediction for ``frame``, or None without a fresh, tracking state."""
+    if state is None or state.status is not TrackStatus.TRACKING:
+        return None
+    if (state.image_width_px, state.image_height_px) != (frame.width_px, frame.height_px):
+        return None
+    dt_s = (frame.header.stamp_ns - state.header.stamp_ns) / NS_PER_S
+    if not -max_age_s <= dt_s <= max_age_s:
+        return None
+    return prior_from_state(state.x, dt_s)
+
+
 def run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSettings,
-        detector: PadDetector, stop: threading.Event) -> int:
+        backend: Backend, stop: threading.Event) -> int:
     """Detect until stopped."""
     with Bus(session, bus_settings, "detector", stop) as bus:
-        bus.subscribe(keys.FRAME, Frame, depth=1)
+        frames = bus.subscribe(keys.FRAME, Frame, depth=1)
+        bus.subscribe(keys.TRACK_STATE, TrackState, depth=1)
         observations = bus.publisher(keys.OBSERVATION, Observation)
         bus.announce()
+        state: TrackState | None = None
+        name = f"{backend.name}/{settings.method}" if backend.name == "feature" else backend.name
+        last_obs_ns: int | None = None  # stamp of the newest observation published
+        # False after a wait for the tracker timed out, until it is heard again
+        tracker_heard = True
         while (got := bus.receive()) is not None:
+            if got.subscription is not frames:
+                state, tracker_heard = got.message, True
+                continue
             frame: Frame = got.message
-            det = detector.detect(frame.image())
-            observations.put(observation(bus, frame, det, settings.method))
+            # The prior for this frame is the state derived from the previous observation. Take
+            # what else has arrived (a newer frame supersedes this one) and, in lockstep
+            # (prior_wait_s > 0), if that state has not come yet, wait for it briefly: otherwise
+            # the prior, hence the detection, would depend on how the bus happened to order two
+            # streams and the run would not repeat. A silent tracker costs one wait, not one per
+            # frame. In real time nothing waits: the newest state is the prior.
+            deadline = time.monotonic() + settings.prior_wait_s
+            while True:
+                waiting = (tracker_heard and last_obs_ns is not None
+                           and (state is None or state.header.stamp_ns < last_obs_ns))
+                left = deadline - time.monotonic() if waiting else 0.0
+                if (more := bus.receive(timeout_s=max(left, 0.0))) is None:
+                    if waiting and not bus.stop.is_set():
+                        tracker_heard = False
+                        bus.counters.count("prior_wait_timeouts")
+                    break
+                if more.subscription is frames:
+                    frame = more.message
+                else:
+                    state, tracker_heard = more.message, True
+            if bus.stop.is_set():
+                break
+            det = backend.detect(frame.image(), prior_for(state, frame, settings.prior_max_age_s))
+            observations.put(observation(bus, frame, det, name))
+            last_obs_ns = frame.header.stamp_ns
             bus.counters.count("valid", int(det.valid))
     return 0
 
@@ -70,12 +126,12 @@ def main() -> int:
     settings, bus_settings, log, stop = start_service("detector", DetectorSettings)
     try:
         template = load_pad(settings.template_path or DEFAULT_PAD_PATH)
-        detector = PadDetector(template, params_from(settings))
+        backend = make_backend(settings.backend, template, params_from(settings))
     except (OSError, ValueError) as exc:
         log.error("cannot use the pad template: %s", exc)
         return EXIT_TEMPLATE_ERROR
-    with zenoh.open(zenoh_config(bus_settings)) as session:
-        return run(session, bus_settings, settings, detector, stop)
+    with open_session(bus_settings) as session:
+        return run(session, bus_settings, settings, backend, stop)
 
 
 if __name__ == "__main__":

@@ -10,9 +10,14 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from services.detector.features import SIFT_CONTRAST_THRESHOLD, FeatureMatcher
+from services.detector.features import (
+    DEFAULT_TEMPLATE_SCALES,
+    SIFT_CONTRAST_THRESHOLD,
+    FeatureMatcher,
+)
 from services.detector.geometry import (
     PlausibilityLimits,
+    SearchRegion,
     observation_from_corners,
     plausibility,
     project,
@@ -40,6 +45,11 @@ class DetectorParams:
         sift_contrast_threshold: SIFT's minimum keypoint contrast (see features.py).
         robust_method: "magsac" (MAGSAC++, default) or "ransac" (the paper's plain RANSAC).
         max_features: most features per image (0: unlimited for SIFT, 1500 for ORB).
+        norm: SIFT descriptor distance, "l2" or "l1" (the paper's Manhattan distance, V-A).
+        matcher: "bf" (brute force) or "flann".
+        template_max_side_px: the template is downscaled to at most this side before its
+            features are computed (memory and time; a bigger template adds no keypoints that a
+            640x480 camera can see).
         limits: plausibility limits on the projected template quad.
     """
 
@@ -51,6 +61,9 @@ class DetectorParams:
     robust_method: str = "magsac"
     max_features: int = 0
     sift_contrast_threshold: float = SIFT_CONTRAST_THRESHOLD
+    norm: str = "l2"
+    matcher: str = "bf"
+    template_max_side_px: int = 640
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
 
 
@@ -72,6 +85,10 @@ class Detection:
         width_px: O_w, mean length of the template's top and bottom edges, or None.
         height_px: O_h, mean length of the template's left and right edges, or None.
         theta_rad: orientation folded into [-pi/4, pi/4), or None.
+        backend: name of the backend (and its stage) that produced it, e.g. "auto/direct".
+        score: the backend's verification score when it has one (ECC correlation, NCC), or None.
+        search_region_px: (x0, y0, x1, y1) of the image region searched last, or None (full
+            frame).
     """
 
     valid: bool
@@ -84,6 +101,9 @@ class Detection:
     width_px: float | None = None
     height_px: float | None = None
     theta_rad: float | None = None
+    backend: str = ""
+    score: float | None = None
+    search_region_px: tuple[int, int, int, int] | None = None
 
     def z(self) -> np.ndarray:
         """The observation Z = [x_c, y_c, O_w, O_h, theta], shape (5,).
@@ -119,20 +139,29 @@ class PadDetector:
                 f"expected one of {tuple(ROBUST_METHODS)}"
             )
         self._robust_flag = ROBUST_METHODS[self.params.robust_method]
-        gray = _to_gray(template_image)
+        if self.params.method not in DEFAULT_TEMPLATE_SCALES:
+            raise ValueError(f"unknown feature method {self.params.method!r}; expected one of "
+                             f"{tuple(DEFAULT_TEMPLATE_SCALES)}")
+        gray = to_gray(template_image)
         self.template_size_px: tuple[int, int] = (int(gray.shape[1]), int(gray.shape[0]))
         self._template_pts = template_points(*self.template_size_px)
+        # Features of a downscaled copy, positions in full-template px (FeatureMatcher scales).
+        k0 = min(1.0, self.params.template_max_side_px / max(gray.shape))
         self._matcher = FeatureMatcher(
             gray, self.params.method, self.params.ratio, self.params.max_features,
+            template_scales=tuple(k0 * k for k in DEFAULT_TEMPLATE_SCALES[self.params.method]),
             contrast_threshold=self.params.sift_contrast_threshold,
+            norm=self.params.norm, matcher=self.params.matcher,
         )
         self._min_matches = max(MIN_HOMOGRAPHY_MATCHES, self.params.min_matches)
 
-    def detect(self, image: np.ndarray) -> Detection:
+    def detect(self, image: np.ndarray, region: SearchRegion | None = None) -> Detection:
         """Detect the pad in one image.
 
         Args:
             image: uint8 gray (H, W) or BGR (H, W, 3); not modified.
+            region: search only this region of the image, at its scale (None: the full frame
+                at full resolution). The result is in full-image px either way.
 
         Returns:
             The detection; ``valid`` False with a reason when the pad is not found or the
@@ -141,8 +170,10 @@ class PadDetector:
         Raises:
             ValueError: if ``image`` is not uint8 HxW or HxWx3.
         """
-        gray = _to_gray(image)
-        tpl_pts, scene_pts = self._matcher.match(gray)
+        gray = to_gray(image)
+        tpl_pts, scene_pts = self._matcher.match(work_image(gray, region))
+        if region is not None:
+            scene_pts = region.points_to_image(scene_pts).astype(np.float32)
         n = int(tpl_pts.shape[0])
         if n < self._min_matches:
             return Detection(False, f"only {n} matches (need {self._min_matches})", matches=n)
@@ -169,7 +200,18 @@ class PadDetector:
         )
 
 
-def _to_gray(image: np.ndarray) -> np.ndarray:
+def work_image(gray: np.ndarray, region: SearchRegion | None) -> np.ndarray:
+    """The pixels of ``region``: a view of ``gray`` at scale 1, one INTER_AREA resize below."""
+    if region is None:
+        return gray
+    crop = gray[region.y0_px:region.y1_px, region.x0_px:region.x1_px]
+    if region.scale >= 1.0:
+        return crop
+    # dsize from fx, fy: OpenCV then maps pixel centres with exactly this scale.
+    return cv2.resize(crop, None, fx=region.scale, fy=region.scale, interpolation=cv2.INTER_AREA)
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
     """The image as uint8 HxW: a view if already gray, one cvtColor if BGR."""
     if image.dtype != np.uint8 or not (
         image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)

@@ -1,15 +1,18 @@
 """Feature matching between the pad template and a camera frame (paper section III-A, eq. 1).
 
-SIFT descriptors are compared with the L2 (Euclidean) norm: that is the distance of the paper's
-eq. (1) and text, the norm SIFT's descriptor normalisation is designed for (Lowe 2004, where
-the 0.75-0.8 ratio test was tuned), and the one OpenCV's brute-force matcher vectorises best.
-ORB's binary descriptors are compared with the Hamming norm.
+SIFT descriptors are compared with the L2 (Euclidean) norm by default, the norm SIFT's
+descriptor normalisation is designed for (Lowe 2004, where the 0.75-0.8 ratio test was tuned)
+and the one OpenCV's brute-force matcher vectorises best. The paper (section V-A) matched SIFT
+and SURF with the Manhattan (L1) distance: ``norm="l1"`` selects it. ORB's binary descriptors
+are compared with the Hamming norm.
 
-Matching is brute force (``cv2.BFMatcher``), k = 2 nearest neighbours of every template
-feature among the frame's, then Lowe's ratio test. Measured on a 640x480 frame with ~1800 SIFT
-features against the 627 of the default pad (2-core machine): BF 14 ms, FLANN (KD-tree, 5 trees,
-50 checks) 22 ms; for ORB (1500 vs 1500) BF 12 ms, FLANN-LSH 10 ms. BF is used for both: it is
-the faster for SIFT, close for ORB, and exact and deterministic (FLANN is approximate).
+Matching is brute force (``cv2.BFMatcher``) by default, k = 2 nearest neighbours of every
+template feature among the frame's, then Lowe's ratio test; ``matcher="flann"`` selects FLANN
+(KD-tree for SIFT, LSH for ORB). Measured on a 640x480 frame with ~1800 SIFT features against
+the 627 of the default pad (2-core machine): BF 14 ms, FLANN (KD-tree, 5 trees, 50 checks)
+22 ms; for ORB (1500 vs 1500) BF 12 ms, FLANN-LSH 10 ms. BF is the default for both: it is the
+faster for SIFT, close for ORB, and exact and deterministic (FLANN is approximate). FLANN's
+KD-tree is L2 only, so L1 is brute force.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ import cv2
 import numpy as np
 
 METHODS = ("sift", "orb")
+NORMS = ("l2", "l1")  # SIFT descriptor distance (ORB always uses Hamming)
+MATCHERS = ("bf", "flann")
 ORB_DEFAULT_FEATURES = 1500  # ORB needs a cap; used when max_features is 0
 # Template scales whose features are matched (each with its own ratio test, so that one
 # feature seen at two scales does not fail the test against itself). ORB's 8-level pyramid
@@ -49,10 +54,13 @@ class FeatureMatcher:
         contrast_threshold: SIFT's minimum DoG contrast for a keypoint (ignored by ORB). Higher
             values drop the many weak keypoints of textured ground (grass, asphalt), which cost
             extraction and matching time, while the pad's high-contrast keypoints remain.
+        norm: SIFT descriptor distance, "l2" or "l1" (the paper's Manhattan distance).
+        matcher: "bf" (brute force, exact) or "flann" (approximate; SIFT with L2 only).
 
     Raises:
-        ValueError: on an unknown method, a ratio outside (0, 1], a negative max_features, a
-            template that is not a 2-D uint8 image, or a template without features.
+        ValueError: on an unknown method, norm or matcher, FLANN with L1, a ratio outside
+            (0, 1], a negative max_features, a template that is not a 2-D uint8 image, or a
+            template without features.
     """
 
     def __init__(
@@ -63,6 +71,8 @@ class FeatureMatcher:
         max_features: int = 0,
         template_scales: tuple[float, ...] | None = None,
         contrast_threshold: float = SIFT_CONTRAST_THRESHOLD,
+        norm: str = "l2",
+        matcher: str = "bf",
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"unknown feature method {method!r}; expected one of {METHODS}")
@@ -74,15 +84,30 @@ class FeatureMatcher:
             raise ValueError(
                 f"template must be uint8 HxW, got {template_gray.dtype} {template_gray.shape}"
             )
+        if norm not in NORMS:
+            raise ValueError(f"unknown descriptor norm {norm!r}; expected one of {NORMS}")
+        if matcher not in MATCHERS:
+            raise ValueError(f"unknown matcher {matcher!r}; expected one of {MATCHERS}")
+        if matcher == "flann" and method == "sift" and norm == "l1":
+            raise ValueError("FLANN's KD-tree matches SIFT with L2 only; use matcher='bf' for L1")
         self.method = method
         self.ratio = ratio
         if method == "sift":
             self._detector = cv2.SIFT_create(nfeatures=max_features,
                                              contrastThreshold=contrast_threshold)
-            self._matcher = cv2.BFMatcher(cv2.NORM_L2)
+            if matcher == "flann":
+                self._matcher = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 5},
+                                                      {"checks": 50})
+            else:
+                self._matcher = cv2.BFMatcher(cv2.NORM_L1 if norm == "l1" else cv2.NORM_L2)
         else:
             self._detector = cv2.ORB_create(nfeatures=max_features or ORB_DEFAULT_FEATURES)
-            self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+            if matcher == "flann":
+                self._matcher = cv2.FlannBasedMatcher(
+                    {"algorithm": 6, "table_number": 6, "key_size": 12, "multi_probe_level": 1},
+                    {"checks": 50})
+            else:
+                self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
         scales = template_scales if template_scales is not None else DEFAULT_TEMPLATE_SCALES[method]
         if not scales or any(not 0.0 < k <= 1.0 for k in scales):
             raise ValueError(f"template_scales must be non-empty, each in (0, 1], got {scales!r}")

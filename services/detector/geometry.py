@@ -24,25 +24,105 @@ class PlausibilityLimits:
         max_area_frac: largest quad area as a fraction of the image area (at low altitude the
             pad legitimately overflows the frame, hence well above 1).
         max_aspect: largest O_w/O_h or O_h/O_w.
+        min_interior_angle_deg: smallest interior angle of the quad [deg]. A downward camera
+            sees the square pad with corners near 90 deg; a square foreshortened by 2 at 45 deg
+            has 53 deg, a 45 deg shear 45 deg (a homography that fits the matches but not a
+            view of the pad, with an arbitrary theta).
     """
 
     min_area_frac: float = 0.0005
     max_area_frac: float = 16.0
     max_aspect: float = 3.0
+    min_interior_angle_deg: float = 50.0
+
+
+@dataclass(frozen=True)
+class SearchRegion:
+    """A region of an image searched at a scale: the crop [x0, x1) x [y0, y1), resized by scale.
+
+    Work pixels map to image pixels (pixel-centre convention) by
+    ``x_img = (x_work + 0.5) / scale - 0.5 + x0`` (same for y).
+
+    Attributes:
+        x0_px, y0_px, x1_px, y1_px: the crop in image px (x1, y1 exclusive).
+        scale: work px per image px, in (0, 1].
+    """
+
+    x0_px: int
+    y0_px: int
+    x1_px: int
+    y1_px: int
+    scale: float = 1.0
+
+    @classmethod
+    def full(cls, image_w: int, image_h: int, scale: float = 1.0) -> SearchRegion:
+        """The whole image."""
+        return cls(0, 0, int(image_w), int(image_h), scale)
+
+    @classmethod
+    def around(cls, points_px: np.ndarray, image_w: int, image_h: int, margin_frac: float,
+               min_side_px: int, max_pad_px: float) -> SearchRegion | None:
+        """The bounding box of ``points_px`` grown by ``margin_frac`` of its size on each side.
+
+        Args:
+            points_px: shape (N, 2) [px], e.g. the predicted pad corners.
+            image_w: image width [px].
+            image_h: image height [px].
+            margin_frac: margin on each side, fraction of the box's larger side.
+            min_side_px: smallest side of the region [px] (before clipping to the image).
+            max_pad_px: the scale is chosen so the box's larger side is at most this [px].
+
+        Returns:
+            The region clipped to the image, or None if it does not overlap the image or the
+            points are not finite.
+        """
+        pts = np.asarray(points_px, dtype=np.float64)
+        if not np.all(np.isfinite(pts)):
+            return None
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        side = float(max(hi - lo))
+        grow = max(margin_frac * side, 0.5 * (min_side_px - side), 0.0)
+        x0 = max(int(math.floor(lo[0] - grow)), 0)
+        y0 = max(int(math.floor(lo[1] - grow)), 0)
+        x1 = min(int(math.ceil(hi[0] + grow)) + 1, int(image_w))
+        y1 = min(int(math.ceil(hi[1] + grow)) + 1, int(image_h))
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return None
+        scale = min(1.0, max_pad_px / max(side, 1.0))
+        return cls(x0, y0, x1, y1, scale)
+
+    def to_image(self) -> np.ndarray:
+        """A, shape (3, 3): image px = A @ work px (homogeneous)."""
+        k = 1.0 / self.scale
+        return np.array([[k, 0.0, 0.5 * k - 0.5 + self.x0_px],
+                         [0.0, k, 0.5 * k - 0.5 + self.y0_px], [0.0, 0.0, 1.0]])
+
+    def points_to_image(self, pts_work: np.ndarray) -> np.ndarray:
+        """Work px -> image px, shape (N, 2)."""
+        k = 1.0 / self.scale
+        return (np.asarray(pts_work, dtype=np.float64) + 0.5) * k - 0.5 + (self.x0_px,
+                                                                              self.y0_px)
 
 
 def template_points(w_px: float, h_px: float) -> np.ndarray:
-    """The template's corners and centre in template pixels.
+    """The template's corners and centre in template pixels, pixel-centre convention.
+
+    OpenCV (keypoints, ``warpPerspective``, ``findTransformECC``) and the sim's renderer put
+    pixel centres at integer coordinates: texel (0, 0) covers [-0.5, 0.5]^2, so the image's outer
+    edge, and the pad's corners, are at -0.5 and w - 0.5 (the renderer maps texel i's centre to
+    (i + 0.5) / w of the pad's side).
 
     Args:
         w_px: template width [px].
         h_px: template height [px].
 
     Returns:
-        Shape (5, 2): TL (0, 0), TR (w, 0), BR (w, h), BL (0, h), centre (w/2, h/2).
+        Shape (5, 2): TL (-0.5, -0.5), TR (w - 0.5, -0.5), BR (w - 0.5, h - 0.5),
+        BL (-0.5, h - 0.5), centre ((w - 1) / 2, (h - 1) / 2).
     """
+    x1, y1 = w_px - 0.5, h_px - 0.5
     return np.array(
-        [[0.0, 0.0], [w_px, 0.0], [w_px, h_px], [0.0, h_px], [w_px / 2.0, h_px / 2.0]],
+        [[-0.5, -0.5], [x1, -0.5], [x1, y1], [-0.5, y1], [(w_px - 1) / 2.0, (h_px - 1) / 2.0]],
         dtype=np.float64,
     )
 
@@ -184,4 +264,12 @@ def plausibility(
     aspect = max(width_px / height_px, height_px / width_px)
     if aspect > limits.max_aspect:
         return f"aspect ratio {aspect:.1f} (max {limits.max_aspect:g})"
+    # Interior angle at corner i, between the edges to its neighbours (convex: all < 180 deg).
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    prev = np.roll(edges, 1, axis=0)
+    cos_in = -(prev * edges).sum(axis=1) / (np.roll(lengths, 1) * lengths)
+    smallest_deg = math.degrees(math.acos(float(np.clip(cos_in, -1.0, 1.0).max())))
+    if smallest_deg < limits.min_interior_angle_deg:
+        return (f"sheared quad (interior angle {smallest_deg:.0f} deg, min "
+                f"{limits.min_interior_angle_deg:g})")
     return ""

@@ -18,6 +18,9 @@ class DetectorSettings(ServiceSettings):
     section: ClassVar[str] = "detector"
 
     template_path: Path | None = None  # None: the project's default pad
+    # Which backend finds the pad (services/detector/backends.py); `method` is the feature
+    # backend's keypoint method.
+    backend: Literal["feature", "direct", "global", "fiducial", "auto"] = "auto"
     method: Literal["sift", "orb"] = "sift"
     ratio: float = Field(default=0.75, gt=0.0, lt=1.0)
     min_matches: int = Field(default=8, ge=4)
@@ -29,3 +32,18 @@ class DetectorSettings(ServiceSettings):
     min_area_frac: float = Field(default=0.0005, gt=0.0)
     max_area_frac: float = Field(default=16.0, gt=0.0)
     max_aspect: float = Field(default=3.0, ge=1.0)
+    min_interior_angle_deg: float = Field(default=50.0, ge=0.0, lt=90.0)
+    norm: Literal["l2", "l1"] = "l2"  # SIFT descriptor distance; l1 is the paper's (V-A)
+    matcher: Literal["bf", "flann"] = "bf"
+    template_max_side_px: int = Field(default=640, ge=64)
+    roi_margin_frac: float = Field(default=0.6, ge=0.0)
+    track_pad_px: float = Field(default=160.0, ge=32.0)
+    direct_min_correlation: float = Field(default=0.8, gt=0.0, lt=1.0)
+    global_min_correlation: float = Field(default=0.8, gt=0.0, lt=1.0)
+    fiducial_dictionary: str = "DICT_APRILTAG_36h11"
+    fiducial_ids: tuple[int, ...] = ()  # empty: every marker found in the template
+    prior_max_age_s: float = Field(default=0.5, gt=0.0)  # older tracker states are not used
+    # [s] wall; longest wait for the tracker's state derived from the previous observation
+    # before detecting without it (then no more waiting until the tracker is heard again).
+    # 0 in flight; padland up sets 0.5 in lockstep, where that state always comes first.
+    prior_wait_s: float = Field(default=0.0, ge=0.0)

@@ -18,6 +18,9 @@ MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_TYPE_GCS = 6
+MAV_STATE_CRITICAL = 5
+LOCKSTEP_NAME = b"PADLAND_LS"  # NAMED_VALUE_INT asking padland's sim for lockstep
 MAV_STATE_ACTIVE = 4
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -33,12 +36,16 @@ assert TYPE_MASK_VELOCITY_YAW_RATE == 0x05C7
 TIME_BOOT_MS_MODULO = 2**32  # uint32 field
 
 # -- commands ----------------------------------------------------------------------------------
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_NAV_PRECLAND = 23  # PX4's precision land (AUTO.PRECLAND)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 
 COMMAND_NAMES = {MAV_CMD_NAV_LAND: "NAV_LAND", MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
+                 MAV_CMD_NAV_PRECLAND: "NAV_PRECLAND",
+                 MAV_CMD_NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH",
                  MAV_CMD_DO_SET_MODE: "DO_SET_MODE",
                  MAV_CMD_COMPONENT_ARM_DISARM: "COMPONENT_ARM_DISARM"}
 
@@ -158,10 +165,11 @@ def time_boot_ms(stamp_ns: int) -> int:
 def setpoint_target(setpoint: Setpoint) -> PositionTarget:
     """SET_POSITION_TARGET_LOCAL_NED for a controller setpoint (BODY_NED, mask 0x05C7).
 
-    HOLD and LAND setpoints are sent as zero velocity whatever their fields say.
+    HOLD, LAND and RTL setpoints are sent as zero velocity whatever their fields say (for LAND
+    and RTL the autopilot's own mode takes over).
     """
     stamp = time_boot_ms(setpoint.header.stamp_ns)
-    if setpoint.mode in (SetpointMode.HOLD, SetpointMode.LAND):
+    if setpoint.mode in (SetpointMode.HOLD, SetpointMode.LAND, SetpointMode.RTL):
         return hold_target(stamp)
     return PositionTarget(stamp, setpoint.vx_body_mps, setpoint.vy_body_mps,
                           setpoint.vz_body_mps, setpoint.yaw_rate_radps)
@@ -189,6 +197,11 @@ def offboard_params() -> Params:
             0.0, 0.0, 0.0, 0.0)
 
 
+def rtl_params() -> Params:
+    """MAV_CMD_NAV_RETURN_TO_LAUNCH (no parameters)."""
+    return (0.0,) * 7  # type: ignore[return-value]
+
+
 def land_params() -> Params:
     """MAV_CMD_NAV_LAND here (all params NaN: the autopilot's defaults)."""
     return (NAN,) * 7  # type: ignore[return-value]
@@ -211,6 +224,8 @@ class CommandOutcome:
     command: int
     result: CommandResult
     tries: int
+    reason: str = ""  # the autopilot's STATUSTEXT explaining a refusal, if any
+    queued_s: float = 0.0  # [s] wall: when the command was queued
 
     @property
     def name(self) -> str:
@@ -225,6 +240,9 @@ class _Pending:
     tries: int = 0
     last_sent_s: float | None = None
     in_progress: bool = False
+    retry_until_s: float | None = None
+    provisional_s: float | None = None  # a first ACCEPTED of a two-ACK command, at this time
+    queued_s: float = 0.0
 
 
 @dataclass
@@ -238,6 +256,12 @@ class CommandSender:
     ACK (its last occurrence is the result); IN_PROGRESS stops the retries and counts as taken
     (:attr:`CommandResult.ok`) when no final ACK follows within ``ack_timeout_s * max_tries``.
     Finished commands are collected by :meth:`take_finished`.
+
+    PX4 answers DO_SET_MODE twice (``mavlink_receiver.cpp`` ACKs ACCEPTED on receipt, then
+    commander sends its verdict; seen on PX4 SIH): for commands in ``two_ack_commands`` an
+    ACCEPTED is provisional and the verdict is the next ACK, or ACCEPTED if none follows within
+    ``ack_timeout_s``. A command queued with ``retry_window_s`` (arming, while PX4 starts up) is
+    retried on TEMPORARILY_REJECTED until that long after its first send, not ``max_tries``.
     """
 
     ack_timeout_s: float = 1.0
@@ -247,16 +271,27 @@ class CommandSender:
     _pending: dict[int, _Pending] = field(default_factory=dict)
     _finished: list[CommandOutcome] = field(default_factory=list)
     _last_result: dict[int, CommandResult] = field(default_factory=dict)
+    two_ack_commands: frozenset[int] = frozenset({MAV_CMD_DO_SET_MODE})
 
     def __post_init__(self) -> None:
         if not self.ack_timeout_s > 0.0 or self.max_tries < 1:
             raise ValueError(f"need ack_timeout_s > 0 and max_tries >= 1, got "
                              f"{self.ack_timeout_s!r}, {self.max_tries!r}")
 
-    def send(self, command: int, params: Params, now_s: float) -> None:
-        """Queue ``command``; the first send is returned by the next :meth:`due`."""
-        del now_s  # sending is due immediately; kept for a uniform time-passing interface
-        self._pending[command] = _Pending(command, params)
+    def send(self, command: int, params: Params, now_s: float,
+             retry_window_s: float | None = None) -> None:
+        """Queue ``command``; the first send is returned by the next :meth:`due`.
+
+        Args:
+            command: MAV_CMD number.
+            params: its seven params.
+            now_s: wall time [s].
+            retry_window_s: retry TEMPORARILY_REJECTED until this long after ``now_s``
+                (instead of ``max_tries`` sends).
+        """
+        deadline = None if retry_window_s is None else now_s + retry_window_s
+        self._pending[command] = _Pending(command, params, retry_until_s=deadline,
+                                          queued_s=now_s)
         self._last_result.pop(command, None)
 
     def pending(self, command: int) -> bool:
@@ -267,13 +302,22 @@ class CommandSender:
         """The sends (and retries) to write now; moves exhausted commands to finished."""
         out: list[CommandToSend] = []
         for cmd, p in list(self._pending.items()):
+            if p.provisional_s is not None:
+                if now_s - p.provisional_s >= self.ack_timeout_s:
+                    self._finish(p, CommandResult.ACCEPTED)  # no verdict followed: taken
+                continue
             if p.last_sent_s is not None and now_s - p.last_sent_s < self.ack_timeout_s:
                 continue
             if p.in_progress:
                 if now_s - (p.last_sent_s or now_s) >= self.ack_timeout_s * self.max_tries:
                     self._finish(p, CommandResult.IN_PROGRESS)
                 continue
-            if p.tries >= self.max_tries:
+            windowed = (p.retry_until_s is not None and now_s < p.retry_until_s
+                        and self._last_result.get(cmd) is CommandResult.TEMPORARILY_REJECTED)
+            if p.tries >= self.max_tries and not windowed:
+                self._finish(p, self._last_result.get(cmd, CommandResult.TIMED_OUT))
+                continue
+            if p.retry_until_s is not None and now_s >= p.retry_until_s and p.tries:
                 self._finish(p, self._last_result.get(cmd, CommandResult.TIMED_OUT))
                 continue
             out.append(CommandToSend(cmd, p.params, confirmation=min(p.tries, 255)))
@@ -303,12 +347,17 @@ class CommandSender:
             return None
         if res is CommandResult.TEMPORARILY_REJECTED:
             self._last_result[command] = res
+            p.provisional_s = None
             return None  # retried by due() after ack_timeout_s
+        if (res is CommandResult.ACCEPTED and command in self.two_ack_commands
+                and p.provisional_s is None):
+            p.provisional_s = now_s  # the receiver's ACK; commander's verdict follows
+            return None
         return self._finish(p, res)
 
     def _finish(self, p: _Pending, result: CommandResult) -> CommandOutcome:
         del self._pending[p.command]
-        outcome = CommandOutcome(p.command, result, p.tries)
+        outcome = CommandOutcome(p.command, result, p.tries, queued_s=p.queued_s)
         self._finished.append(outcome)
         return outcome
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import SettingsConfigDict
@@ -36,12 +36,33 @@ class GatewaySettings(ServiceSettings):
     setpoint_timeout_s: float = Field(default=0.5, gt=0.0)
     command_ack_timeout_s: float = Field(default=1.0, gt=0.0)
     command_max_tries: int = Field(default=5, ge=1, le=255)
-    arm_timeout_s: float = Field(default=10.0, gt=0.0)
+    arm_timeout_s: float = Field(default=60.0, gt=0.0)  # refused arms are retried this long
     takeoff_timeout_s: float = Field(default=30.0, gt=0.0)
     offboard_timeout_s: float = Field(default=10.0, gt=0.0)
     landing_timeout_s: float = Field(default=120.0, gt=0.0)
     takeoff_tolerance_m: float = Field(default=0.5, ge=0.0)
     auto_mission: bool = True
+    # Never arm for a new flight; only resume a vehicle that is armed (in the air: back to
+    # OFFBOARD; landing: follow it). True when padland up restarts the gateway (PADLAND_RESTARTS
+    # > 0), so a gateway that crashed after the landing does not take off again.
+    resume_only: bool = False
+    # PX4 sends STATUSTEXT (why a command was refused) only to links that have seen a GCS
+    # heartbeat; "onboard_controller" identifies as a companion and gets none.
+    heartbeat_type: Literal["gcs", "onboard_controller"] = "gcs"
+    # Ask padland's sim for lockstep (NAMED_VALUE_INT PADLAND_LS); a real PX4 ignores it.
+    sim_lockstep: bool = True
+    # "offboard": fly the controller's velocity setpoints. "landing_target": send the tracked pad
+    # as LANDING_TARGET and let the autopilot land (PX4 AUTO.PRECLAND via COMMAND_LONG 23).
+    landing_mode: Literal["offboard", "landing_target"] = "offboard"
+    camera_hfov_rad: float = Field(default=2.0, gt=0.0, lt=3.14)  # for LANDING_TARGET
+    image_x_axis: Literal["forward", "back", "left", "right"] = "right"
+    image_y_axis: Literal["forward", "back", "left", "right"] = "back"
+    # Companion lost (services/gateway/companion_lost.py): no fresh setpoint in OFFBOARD for
+    # this long (bus clock) hands the vehicle to the autopilot: "land" (Hold, then NAV_LAND
+    # after companion_lost_hold_s) or "rtl".
+    companion_lost_timeout_s: float = Field(default=10.0, gt=0.0)
+    companion_lost_action: Literal["land", "rtl"] = "land"
+    companion_lost_hold_s: float = Field(default=2.0, ge=0.0)
 
     @field_validator("setpoint_rate_hz")
     @classmethod
@@ -73,4 +94,5 @@ class GatewaySettings(ServiceSettings):
             auto_mission=self.auto_mission, start_altitude_m=self.start_altitude_m,
             takeoff_tolerance_m=self.takeoff_tolerance_m, arm_timeout_s=self.arm_timeout_s,
             takeoff_timeout_s=self.takeoff_timeout_s, offboard_timeout_s=self.offboard_timeout_s,
-            landing_timeout_s=self.landing_timeout_s)
+            landing_timeout_s=self.landing_timeout_s,
+            landing_target=self.landing_mode == "landing_target", resume_only=self.resume_only)

@@ -50,6 +50,19 @@ class SetpointStream:
         self._next_send_s = now_s + self.period_s
         return setpoint_target(setpoint)
 
+    def accept(self, setpoint: Setpoint, now_s: float,
+               clock_now_ns: int) -> tuple[PositionTarget, bool]:
+        """A new controller setpoint: the target to send now, and whether it is fresh.
+
+        The one place the watchdog judges a new setpoint: one older than ``timeout_s`` by the
+        bus clock is never forwarded; a zero-velocity hold with its ``time_boot_ms`` goes
+        instead (so a lockstep sim still sees its frame answered).
+        """
+        target = self.on_setpoint(setpoint, now_s)
+        if (clock_now_ns - setpoint.header.stamp_ns) / NS_PER_S > self.timeout_s:
+            return hold_target(target.time_boot_ms), False
+        return target, True
+
     def fresh(self, clock_now_ns: int) -> bool:
         """Whether the newest setpoint is within ``timeout_s`` of the bus clock."""
         return (self.latest is not None

@@ -2,7 +2,8 @@
 
 Pure: parses text and mappings, no processes. Supports what padland's file uses: ``command``
 (list or string), ``environment`` (mapping or list of ``K=V``), ``depends_on`` (list or mapping),
-``profiles``, YAML anchors/merge keys, and ``${VAR}``, ``${VAR:-default}``, ``${VAR-default}``
+``profiles``, ``restart`` (``no``, ``always``, ``unless-stopped``, ``on-failure[:N]``), YAML
+anchors/merge keys, and ``${VAR}``, ``${VAR:-default}``, ``${VAR-default}``
 interpolation.
 """
 
@@ -33,6 +34,41 @@ class ServiceSpec:
     environment: dict[str, str] = field(default_factory=dict)
     depends_on: list[str] = field(default_factory=list)
     profiles: list[str] = field(default_factory=list)
+    restart: RestartPolicy = field(default_factory=lambda: RestartPolicy("no"))
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    """Compose's ``restart:``: when a stopped service is started again, and how often at most.
+
+    ``max_restarts`` is compose's ``on-failure:N`` (None: the launcher's budget applies).
+    """
+
+    condition: str  # "no", "always", "unless-stopped" or "on-failure"
+    max_restarts: int | None = None
+
+    def restarts_after(self, exit_code: int | None) -> bool:
+        """Whether a service that ended with ``exit_code`` (None: killed as hung) restarts."""
+        if self.condition in ("always", "unless-stopped"):
+            return True
+        return self.condition == "on-failure" and exit_code != 0
+
+
+def parse_restart(value: object, where: str) -> RestartPolicy:
+    """Parse a ``restart:`` value.
+
+    Raises:
+        ComposeError: for anything but ``no``, ``always``, ``unless-stopped``,
+            ``on-failure`` or ``on-failure:N`` with N >= 0.
+    """
+    text = "no" if value is False or value is None else str(value).strip().strip('"')
+    condition, _, count = text.partition(":")
+    if condition in ("no", "always", "unless-stopped") and not count:
+        return RestartPolicy(condition)
+    if condition == "on-failure" and (not count or count.isdigit()):
+        return RestartPolicy(condition, int(count) if count else None)
+    raise ComposeError(f"{where}: restart {text!r}: expected no, always, unless-stopped, "
+                       "on-failure or on-failure:N")
 
 
 def interpolate(text: str, variables: Mapping[str, str]) -> str:
@@ -86,8 +122,10 @@ def parse_compose(text: str, variables: Mapping[str, str], source: str = "docker
         env = {str(k): interpolate(str(v), variables) for k, v in env_raw.items()}
         deps = body.get("depends_on") or []
         deps = list(deps) if isinstance(deps, (list, dict)) else [deps]
+        restart = parse_restart(body.get("restart"), f"{source}: service {name!r}")
         specs[name] = ServiceSpec(name, [interpolate(c, variables) for c in command], env,
-                                  [str(d) for d in deps], list(body.get("profiles") or []))
+                                  [str(d) for d in deps], list(body.get("profiles") or []),
+                                  restart)
     for spec in specs.values():
         for dep in spec.depends_on:
             if dep not in specs:

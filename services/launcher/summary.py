@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import signal
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
@@ -57,11 +58,39 @@ def latency_ms(sent: Sequence[SetpointSent]) -> dict[str, float | int | None]:
             "max": round(float(samples.max()), 3), "count": int(samples.size)}
 
 
+def describe_exit(code: int | None) -> str:
+    """A process's end in words: ``exited with code 1``, ``killed by SIGKILL``, ``still running``.
+
+    Args:
+        code: ``Popen.returncode`` (negative: the signal that ended it).
+    """
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    if code > 128:  # a shell's (or our second-signal handler's) 128 + signal number
+        try:
+            return f"exited with code {code} ({signal.Signals(code - 128).name})"
+        except ValueError:
+            pass
+    return f"exited with code {code}"
+
+
 @dataclass
 class Summary:
-    """The JSON summary of ``padland up``."""
+    """The JSON summary of ``padland up``.
+
+    ``landed_on_pad`` is the verdict: touched down and disarmed with the vehicle's centre within
+    ``pad_radius_m`` of the pad's centre (default half the pad's side); ``landed`` alone says
+    only that it came down.
+    """
 
     landed: bool
+    landed_on_pad: bool
+    pad_radius_m: float | None
     position_error_m: float | None
     heading_error_deg: float | None
     time_to_land_s: float | None
@@ -73,7 +102,9 @@ class Summary:
     outcome: str
     pad: str | None = None
     lockstep: bool = True
+    scenario: str | None = None
     services: dict[str, dict[str, object]] = field(default_factory=dict)
+    rejects: dict[str, int] = field(default_factory=dict)  # "<service> <key>:<reason>": count
 
     def to_dict(self) -> dict[str, object]:
         """Plain data for JSON."""
@@ -81,15 +112,27 @@ class Summary:
 
 
 def summarise(truth: Sequence[GroundTruth], sent: Sequence[SetpointSent], *, landed_phase: bool,
-              seed: int, wall_time_s: float, outcome: str, **extra: object) -> Summary:
-    """Build the summary. ``landed`` needs both the touchdown and the gateway's landed phase."""
+              seed: int, wall_time_s: float, outcome: str, pad_radius_m: float | None = None,
+              **extra: object) -> Summary:
+    """Build the summary.
+
+    ``landed`` needs both the touchdown and the gateway's landed phase; ``landed_on_pad`` also a
+    touchdown within ``pad_radius_m`` of the pad's centre (default: half the pad's side, from
+    the ground truth).
+    """
     touchdown = find_touchdown(truth)
+    if pad_radius_m is None and truth:
+        pad_radius_m = truth[-1].pad_size_m / 2.0
+    landed = bool(touchdown is not None and landed_phase)
+    on_pad = bool(landed and touchdown is not None and pad_radius_m is not None
+                  and touchdown.position_error_m <= pad_radius_m)
     start_ns = approach_start_ns(truth)
     time_to_land = None
     if touchdown is not None and start_ns is not None:
         time_to_land = round((touchdown.stamp_ns - start_ns) / NS_PER_S, 3)
     return Summary(
-        landed=bool(touchdown is not None and landed_phase),
+        landed=landed, landed_on_pad=on_pad,
+        pad_radius_m=None if pad_radius_m is None else round(pad_radius_m, 4),
         position_error_m=None if touchdown is None else round(touchdown.position_error_m, 4),
         heading_error_deg=None if touchdown is None else round(touchdown.heading_error_deg, 3),
         time_to_land_s=time_to_land,

@@ -1,17 +1,15 @@
 """Run the Zenoh router until SIGINT/SIGTERM."""
 
-import zenoh
-
 from services.router.settings import RouterSettings
 from services.runtime import (
     Bus,
     BusSettings,
     load_settings,
     log_settings,
+    open_session,
     parse_args,
     start_logging,
     stop_on_signals,
-    zenoh_config,
 )
 
 
@@ -24,7 +22,7 @@ def main() -> int:
     log = start_logging("router", bus_settings.log_level)
     log_settings(log, settings)
     stop = stop_on_signals()
-    with zenoh.open(zenoh_config(bus_settings)) as session, \
+    with open_session(bus_settings) as session, \
             Bus(session, bus_settings, "router", stop) as bus:
         bus.announce()
         log.info("routing on %s", ", ".join(settings.listen))

@@ -14,10 +14,10 @@ from services.runtime.service import (
     stop_on_signals,
 )
 from services.runtime.settings import BusSettings, ServiceSettings
-from services.runtime.zenoh_config import zenoh_config
+from services.runtime.zenoh_config import open_session, zenoh_config
 
 __all__ = [
     "Bus", "BusSettings", "Clock", "Counters", "Publisher", "Received", "ServiceSettings",
     "SimClock", "Subscription", "WallClock", "load_settings", "log_settings", "parse_args",
-    "start_logging", "start_service", "stop_on_signals", "zenoh_config",
+    "open_session", "start_logging", "start_service", "stop_on_signals", "zenoh_config",
 ]

@@ -10,14 +10,18 @@ A service declares its subscriptions, then pulls decoded messages in one flat lo
             ...
 
 Each subscription has a bounded slot: depth 1 keeps only the newest message (frames), a larger
-depth is a FIFO that drops its oldest entry when full. Dropped and rejected payloads are counted;
-a payload that fails to decode is logged (rate-limited) and never reaches the service.
+depth is a FIFO that drops its oldest entry when full. Every payload is decoded and checked on
+arrival, before it may take a slot, so garbage, a replay or a foreign publisher never displaces
+a valid message (see :mod:`services.runtime.guard` for the checks). Each reject is counted per
+key and reason (``detail["rejected:<service>/<topic>:<reason>"]``) and logged at most once per
+key every ``REJECT_LOG_PERIOD_S``; it never reaches the service.
 """
 
 from __future__ import annotations
 
 import collections
 import logging
+import secrets
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,12 +31,13 @@ import zenoh
 
 from schemas import DecodeError, Header, Message, ServiceStatus, decode, encode, keys
 from services.runtime.clock import Clock, SimClock, WallClock
+from services.runtime.guard import InputGuard, decode_reason, reject_counter
 from services.runtime.settings import BusSettings
 
 M = TypeVar("M", bound=Message)
 log = logging.getLogger("padland.bus")
 
-REJECT_LOG_PERIOD_S = 5.0  # [s] at most one decode-error log line per key in this period
+REJECT_LOG_PERIOD_S = 5.0  # [s] at most one reject log line per key in this period
 
 
 @dataclass
@@ -66,18 +71,30 @@ class Subscription(Generic[M]):
         self.key = key
         self.cls = cls
         self._bus = bus
-        self._raw: collections.deque[bytes] = collections.deque(maxlen=depth)
+        self._inbox: collections.deque[M] = collections.deque(maxlen=depth)
         self._zenoh_sub: Any = None
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Runs on a Zenoh thread: only store the bytes; decoding happens in the service thread
-        # so that frames overwritten before use are never decoded.
-        payload = sample.payload.to_bytes()
-        with self._bus._cond:
-            if len(self._raw) == self._raw.maxlen:
-                self._bus.counters.dropped += 1
-            self._raw.append(payload)
-            self._bus._cond.notify()
+        # Runs on a Zenoh thread. Decoding (once, here) and checking before the slot means a
+        # bad payload never pushes a good message out of a newest-only slot.
+        bus = self._bus
+        try:
+            msg = decode(self.key, sample.payload.to_bytes(), self.cls)
+        except DecodeError as exc:
+            bus._reject(self.key, decode_reason(exc), str(exc))
+            return
+        header: Header = msg.header  # type: ignore[attr-defined]
+        with bus._cond:
+            reason = bus._guard.check(self.key, header, bus.clock.now_ns(), time.monotonic())
+            if reason is None:
+                if len(self._inbox) == self._inbox.maxlen:
+                    bus.counters.dropped += 1
+                self._inbox.append(msg)
+                bus._cond.notify()
+        if reason is not None:
+            bus._reject(self.key, reason, f"{self.key}: seq {header.seq} of session "
+                                          f"{header.session_id}, vehicle {header.vehicle!r}, "
+                                          f"stamp {header.stamp_ns} ns")
 
 
 class Publisher(Generic[M]):
@@ -88,7 +105,11 @@ class Publisher(Generic[M]):
         self.cls = cls
         self._bus = bus
         self._seq = 0
-        self._pub = bus.session.declare_publisher(key, express=express)
+        congestion = (zenoh.CongestionControl.BLOCK
+                      if bus.settings.zenoh_congestion_control == "block"
+                      else zenoh.CongestionControl.DROP)
+        self._pub = bus.session.declare_publisher(key, express=express,
+                                                  congestion_control=congestion)
 
     def put(self, msg: M) -> None:
         """Encode and publish ``msg`` (its header's seq and publish time are set here).
@@ -99,6 +120,7 @@ class Publisher(Generic[M]):
         if not isinstance(msg, self.cls):
             raise TypeError(f"{self.key} publishes {self.cls.__name__}, got {type(msg).__name__}")
         header: Header = msg.header  # type: ignore[attr-defined]
+        header.session_id = self._bus.session_id
         header.seq = self._seq
         header.publish_wall_ns = time.time_ns()
         self._seq += 1
@@ -116,6 +138,7 @@ class Bus:
     Use as a context manager: leaving it undeclares every subscriber, publisher and token (a
     callback subscriber left open would hang the process at exit). The Zenoh session itself
     belongs to the caller. ``clock`` overrides the clock ``settings.clock`` would choose.
+    ``session_id`` is this bus's random publisher session, stamped on everything it publishes.
     """
 
     def __init__(
@@ -134,11 +157,18 @@ class Bus:
         self._pubs: list[Publisher[Any]] = []
         self._token: Any = None
         self._last_reject_log: dict[str, float] = {}
+        self._unlogged: dict[str, dict[str, int]] = {}
         self._rr = 0  # round-robin start index so one busy key cannot starve the others
+        self.session_id = secrets.randbits(63) or 1
+        self._status_seq = 0
+        self._guard = InputGuard(self.vehicle, settings.max_time_jump_s,
+                                 settings.session_takeover_s)
         self._status_pub = session.declare_publisher(keys.status_key(self.vehicle, service))
         # A given clock wins (the sim is its own clock source); else the settings choose.
-        self.clock: Clock = clock or (SimClock(session, self.vehicle, self._cond)
-                                      if settings.clock == "sim" else WallClock())
+        self.clock: Clock = clock or (
+            SimClock(session, self.vehicle, self._cond, self._guard, self._reject,
+                     settings.max_time_jump_s, settings.session_takeover_s)
+            if settings.clock == "sim" else WallClock())
         self._status_thread = threading.Thread(target=self._status_loop, daemon=True,
                                                name=f"{service}-status")
         self._closed = False
@@ -203,36 +233,38 @@ class Bus:
                     # Wake at least every 0.2 s so a stop request set without notify is seen.
                     self._cond.wait(0.2 if remaining is None else min(remaining, 0.2))
                     continue
-            sub, payload = picked
-            msg = self._decode(sub, payload)
-            if msg is not None:
-                return Received(sub, msg)
+            sub, msg = picked
+            return Received(sub, msg)
         return None
 
-    def _pop_next(self) -> tuple[Subscription[Any], bytes] | None:
+    def _pop_next(self) -> tuple[Subscription[Any], Message] | None:
+        # Called with the condition held.
         n = len(self._subs)
         for i in range(n):
             sub = self._subs[(self._rr + i) % n]
-            if sub._raw:
+            if sub._inbox:
                 self._rr = (self._rr + i + 1) % n
-                return sub, sub._raw.popleft()
+                msg = sub._inbox.popleft()
+                self.counters.received += 1
+                self.counters.last_stamp_ns = msg.header.stamp_ns  # type: ignore[attr-defined]
+                return sub, msg
         return None
 
-    def _decode(self, sub: Subscription[M], payload: bytes) -> M | None:
-        try:
-            msg = decode(sub.key, payload, sub.cls)
-        except DecodeError as exc:
+    def _reject(self, key: str, reason: str, text: str) -> None:
+        """Count a rejected payload on ``key`` and log it, at most once per key and period."""
+        with self._cond:
             self.counters.rejected += 1
+            self.counters.count(reject_counter(key, reason))
+            pending = self._unlogged.setdefault(key, {})
+            pending[reason] = pending.get(reason, 0) + 1
             now = time.monotonic()
-            if now - self._last_reject_log.get(sub.key, -1e9) >= REJECT_LOG_PERIOD_S:
-                self._last_reject_log[sub.key] = now
-                log.warning("rejected payload (%d so far): %s", self.counters.rejected, exc)
-            return None
-        self.counters.received += 1
-        stamp = getattr(getattr(msg, "header", None), "stamp_ns", None)
-        if stamp is not None:
-            self.counters.last_stamp_ns = stamp
-        return msg
+            if now - self._last_reject_log.get(key, -1e9) < REJECT_LOG_PERIOD_S:
+                return
+            self._last_reject_log[key] = now
+            counts = ", ".join(f"{r} {n}" for r, n in sorted(pending.items()))
+            pending.clear()
+        log.warning("rejected on %s (%s; next report in %.0f s at most); latest: %s", key,
+                    counts, REJECT_LOG_PERIOD_S, text)
 
     def wake(self) -> None:
         """Wake a :meth:`receive` waiting in another thread (e.g. after setting ``stop``)."""
@@ -250,7 +282,11 @@ class Bus:
 
     def publish_status(self) -> None:
         """Publish the counters on ``padland/<vehicle>/<service>/status`` now."""
-        msg = self.status()
+        with self._cond:
+            msg = self.status()
+            msg.header.session_id = self.session_id
+            msg.header.seq = self._status_seq
+            self._status_seq += 1
         msg.header.publish_wall_ns = time.time_ns()
         self._status_pub.put(encode(msg))
 

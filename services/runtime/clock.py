@@ -10,12 +10,14 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import zenoh
 
 from schemas import Clock as ClockMsg
 from schemas import DecodeError, decode, keys
+from services.runtime.guard import ClockGuard, InputGuard, decode_reason
 
 log = logging.getLogger("padland.clock")
 
@@ -46,14 +48,23 @@ class WallClock:
 class SimClock:
     """The newest time published by the simulator on ``padland/<vehicle>/sim/clock``.
 
-    Before the first clock message it reads 0. ``cond`` (the bus's condition) is notified on
-    each tick so that loops waiting for sim-time deadlines re-check.
+    Before the first clock message it reads 0. Ticks pass ``guard`` (vehicle, pinned session,
+    sequence) and a :class:`~services.runtime.guard.ClockGuard` (forward only, by at most
+    ``max_step_s``), so one tick of 2**62 ns cannot freeze the service's time. Rejected ticks go
+    to ``on_reject(key, reason, text)`` (counted and rate-limited by the bus). ``cond`` (the
+    bus's condition) guards the checks and is notified on each tick so that loops waiting for
+    sim-time deadlines re-check.
     """
 
     def __init__(self, session: zenoh.Session, vehicle: str,
-                 cond: threading.Condition | None = None) -> None:
-        self._now_ns = 0
-        self._cond = cond
+                 cond: threading.Condition | None = None, guard: InputGuard | None = None,
+                 on_reject: Callable[[str, str, str], None] | None = None,
+                 max_step_s: float = 5.0, resync_s: float = 2.0) -> None:
+        self._cond = cond or threading.Condition()
+        self._guard = guard
+        self._clock = ClockGuard(max_step_s, resync_s)
+        self._on_reject = on_reject or (lambda key, reason, text: log.warning(
+            "ignored clock tick (%s): %s", reason, text))
         self._key = keys.stream_key(vehicle, keys.SIM_CLOCK)
         self._sub: Any = session.declare_subscriber(self._key, self._on_sample)
 
@@ -61,17 +72,22 @@ class SimClock:
         try:
             msg = decode(self._key, sample.payload.to_bytes(), ClockMsg)
         except DecodeError as exc:
-            log.warning("ignored clock tick: %s", exc)
+            self._on_reject(self._key, decode_reason(exc), str(exc))
             return
-        # Sim time never runs backwards for its readers.
-        self._now_ns = max(self._now_ns, msg.header.stamp_ns)
-        if self._cond is not None:
-            with self._cond:
+        stamp_ns = msg.header.stamp_ns
+        with self._cond:
+            now_s = time.monotonic()
+            reason = (self._guard.check(self._key, msg.header, None, now_s)
+                      if self._guard is not None else None) or self._clock.check(stamp_ns, now_s)
+            if reason is None:
                 self._cond.notify_all()
+        if reason is not None:
+            self._on_reject(self._key, reason, f"tick at {stamp_ns} ns, clock at "
+                                               f"{self._clock.now_ns} ns")
 
     def now_ns(self) -> int:
         """Sim time [ns since sim start], 0 before the first tick."""
-        return self._now_ns
+        return self._clock.now_ns
 
     def close(self) -> None:
         """Undeclare the clock subscriber."""

@@ -8,6 +8,7 @@ A service's ``__main__.py`` does, in order: load settings, start logging, log th
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import logging
 import os
@@ -18,11 +19,19 @@ from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
 
-from services.runtime.settings import CONFIG_ENV, BusSettings, ConfigFileError
+from services.runtime.settings import (
+    CONFIG_ENV,
+    BusSettings,
+    ConfigFileError,
+    describe_invalid,
+)
 
 S = TypeVar("S", bound=BaseModel)
 
 EXIT_CONFIG_ERROR = 2  # like argparse: the command line or configuration is wrong
+LAUNCHER_PID_ENV = "PADLAND_LAUNCHER_PID"  # set by `padland up` for the services it starts
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+PARENT_POLL_S = 1.0  # [s] where prctl is missing: how often to look for the launcher
 
 
 def parse_args(service: str, argv: list[str] | None = None) -> argparse.Namespace:
@@ -45,11 +54,7 @@ def load_settings(cls: type[S]) -> S:
     try:
         return cls()
     except ValidationError as exc:
-        lines = [f"invalid {cls.__name__}:"]
-        for err in exc.errors(include_url=False):
-            where = ".".join(str(p) for p in err["loc"])
-            lines.append(f"  {where}: {err['msg']} (got {err.get('input')!r})")
-        print("\n".join(lines), file=sys.stderr)
+        print(describe_invalid(cls.__name__, exc), file=sys.stderr)
         raise SystemExit(EXIT_CONFIG_ERROR) from None
     except ConfigFileError as exc:
         print(f"configuration error: {exc}", file=sys.stderr)
@@ -88,14 +93,51 @@ def start_service(service: str, settings_cls: type[S], argv: list[str] | None = 
 
 
 def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT or SIGTERM; a second signal exits immediately."""
+    """An event set by SIGINT or SIGTERM (or the launcher's end); a second signal exits at once.
+
+    A service started by ``padland up`` also stops when the launcher is gone
+    (:func:`stop_with_launcher`), however the launcher ended.
+    """
     stop = threading.Event()
+    signalled = [False]
 
     def handler(signum: int, _frame: object) -> None:
-        if stop.is_set():
+        # A plain flag, not stop.is_set(): a second signal can arrive while the first handler
+        # is inside stop.set(), holding the event's lock; set() again would wait on that lock
+        # forever (seen: a detector that never exited after its launcher's SIGKILL).
+        if signalled[0]:
             raise SystemExit(128 + signum)
+        signalled[0] = True
         stop.set()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    stop_with_launcher(stop)
     return stop
+
+
+def stop_with_launcher(stop: threading.Event) -> None:
+    """Stop this service when the launcher named by ``PADLAND_LAUNCHER_PID`` ends.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` has the kernel send SIGTERM when the parent dies,
+    even by SIGKILL; elsewhere a daemon thread polls the parent pid. A launcher already gone
+    before this ran (the parent pid changed) sets ``stop`` at once. Without the variable (a
+    service started by hand, by compose or systemd) nothing is armed.
+    """
+    launcher = os.environ.get(LAUNCHER_PID_ENV, "")
+    if not launcher.isdigit():
+        return
+    launcher_pid = int(launcher)
+    armed = False
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+    if os.getppid() != launcher_pid:  # gone before the kernel could be told
+        stop.set()
+        return
+    if not armed:
+        def watch() -> None:
+            while not stop.wait(PARENT_POLL_S):
+                if os.getppid() != launcher_pid:
+                    stop.set()
+        threading.Thread(target=watch, daemon=True, name="launcher-watch").start()

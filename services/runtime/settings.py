@@ -9,11 +9,12 @@ Precedence: explicit arguments > environment > YAML > defaults.
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
 import yaml
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import (
     BaseSettings,
     NoDecode,
@@ -35,8 +36,44 @@ def split_endpoints(value: Any) -> Any:
     return value
 
 
+# Zenoh link protocols; those with a network address need <host>:<port> after the slash.
+_ADDRESS_PROTOCOLS = {"tcp", "udp", "tls", "quic", "ws"}
+_OTHER_PROTOCOLS = {"unixsock-stream", "unixpipe", "serial", "vsock"}
+_HOST_PORT = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.\-]+):(\d{1,5})(#.*)?$")
+
+
+def check_endpoint(endpoint: str) -> str:
+    """Return a Zenoh endpoint (``tcp/127.0.0.1:7447``) unchanged if it is well formed.
+
+    Raises:
+        ValueError: unknown protocol, or a missing or out-of-range host:port.
+    """
+    protocol, _, address = endpoint.partition("/")
+    if not address:
+        raise ValueError(f"endpoint {endpoint!r} needs a protocol, e.g. tcp/127.0.0.1:7447")
+    if protocol in _OTHER_PROTOCOLS:
+        return endpoint
+    if protocol not in _ADDRESS_PROTOCOLS:
+        raise ValueError(f"endpoint {endpoint!r}: unknown protocol {protocol!r} (one of "
+                         f"{', '.join(sorted(_ADDRESS_PROTOCOLS | _OTHER_PROTOCOLS))})")
+    m = _HOST_PORT.match(address)
+    if m is None or not 1 <= int(m.group(2)) <= 65535:
+        raise ValueError(f"endpoint {endpoint!r}: expected {protocol}/<host>:<port> with a port "
+                         "in 1-65535")
+    return endpoint
+
+
 class ConfigFileError(ValueError):
     """The YAML configuration file is missing or malformed."""
+
+
+def describe_invalid(name: str, exc: ValidationError) -> str:
+    """One line naming each bad setting, its problem and the value given."""
+    parts = []
+    for err in exc.errors(include_url=False):
+        where = ".".join(str(p) for p in err["loc"]) or "<settings>"
+        parts.append(f"{where}: {err['msg']} (got {err.get('input')!r})")
+    return f"invalid {name}: " + "; ".join(parts)
 
 
 def _yaml_section(section: str) -> dict[str, Any]:
@@ -105,16 +142,36 @@ class BusSettings(ServiceSettings):
     zenoh_mode: Literal["peer", "client", "router"] = "peer"
     zenoh_connect: Annotated[list[str], NoDecode] = [DEFAULT_ENDPOINT]
     zenoh_listen: Annotated[list[str], NoDecode] = []
+    # What a publisher does when Zenoh's send queue is full: "drop" the message after Zenoh's
+    # brief wait (flight: a late frame is worth less than a live camera) or "block" until it
+    # fits. padland up sets "block" in lockstep: on a loaded machine a dropped frame stalls the
+    # sim for its lockstep timeout and changes the run.
+    zenoh_congestion_control: Literal["drop", "block"] = "drop"
     clock: Literal["wall", "sim"] = "wall"
     status_period_s: float = Field(default=1.0, gt=0.0)
+    # Defence in depth (services/runtime/guard.py): a stamp or sim-clock step further than this
+    # from the service's own time is rejected; a key's pinned publisher session may be replaced
+    # by another only after this much silence (a restarted publisher).
+    max_time_jump_s: float = Field(default=5.0, gt=0.0)
+    session_takeover_s: float = Field(default=2.0, ge=0.0)
+    # A service that reaches none of its connect endpoints in this time exits with status 2.
+    connect_timeout_s: float = Field(default=10.0, gt=0.0)
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+    # How often the launcher has restarted this service (PADLAND_RESTARTS; 0: first start).
+    restarts: int = Field(default=0, ge=0)
 
     _split = field_validator("zenoh_connect", "zenoh_listen", mode="before")(split_endpoints)
 
     @field_validator("zenoh_connect", "zenoh_listen")
     @classmethod
-    def _endpoints_have_protocol(cls, value: list[str]) -> list[str]:
+    def _endpoints_are_well_formed(cls, value: list[str]) -> list[str]:
         for endpoint in value:
-            if "/" not in endpoint:
-                raise ValueError(f"endpoint {endpoint!r} needs a protocol, e.g. tcp/127.0.0.1:7447")
+            check_endpoint(endpoint)
+        return value
+
+    @field_validator("zenoh_config_file")
+    @classmethod
+    def _config_file_exists(cls, value: Path | None) -> Path | None:
+        if value is not None and not value.is_file():
+            raise ValueError(f"Zenoh config file {str(value)!r} not found")
         return value

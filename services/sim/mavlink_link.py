@@ -11,12 +11,22 @@ import logging
 import os
 import select
 import time
+from collections import deque
 from typing import Any
 
 log = logging.getLogger("padland.sim.mavlink")
 
-MAX_MESSAGES_PER_POLL = 1000  # bound on one drain, so a flood cannot starve the loop
+MAX_MESSAGES_PER_POLL = 200  # messages (not datagrams) per drain, so a flood cannot stall the loop
 MAX_SEND_ERRORS = 50  # consecutive send failures tolerated before giving up
+
+
+def wait_readable(links: list[MavlinkLink], timeout_s: float) -> None:
+    """Wait up to ``timeout_s`` until any of ``links`` has data (or one has no file descriptor)."""
+    fds = [fd for lk in links if (fd := lk._fd()) is not None]
+    if len(fds) < len(links):
+        time.sleep(min(timeout_s, 0.01))
+        return
+    select.select(fds, [], [], max(timeout_s, 0.0))
 
 
 class LinkError(ConnectionError):
@@ -56,6 +66,7 @@ class MavlinkLink:
                             f"{self._conn.WIRE_PROTOCOL_VERSION}, need 2.0")
         self.connection = connection
         self._datagrams = hasattr(self._conn, "port") and device.startswith("udp")
+        self._backlog: deque[Any] = deque()  # parsed but beyond the last poll's limit
         self.received = 0
         self.sent = 0
         self.bad_data = 0
@@ -92,9 +103,13 @@ class MavlinkLink:
     def _drain_datagrams(self) -> list[Any]:
         # MAVLink over UDP never splits a message across datagrams: parse each datagram on its
         # own, so a truncated or garbage datagram cannot eat the start of the next one.
+        # The limit counts messages: one datagram may pack hundreds. What a datagram holds beyond
+        # the limit waits in the backlog for the next poll.
         out: list[Any] = []
+        while self._backlog and len(out) < MAX_MESSAGES_PER_POLL:
+            out.append(self._backlog.popleft())
         mav = self._conn.mav
-        for _ in range(MAX_MESSAGES_PER_POLL):
+        while len(out) < MAX_MESSAGES_PER_POLL:
             try:
                 data = self._conn.recv()  # records the sender for udpin replies
             except OSError as exc:
@@ -103,12 +118,21 @@ class MavlinkLink:
             if not data:
                 break
             mav.buf, mav.buf_index = bytearray(), 0
+            parsed: list[Any] = []
             for msg in mav.parse_buffer(data) or []:
-                self._count(msg, out)
+                self._count(msg, parsed)
             if mav.buf_len() > 0:
                 self.bad_data += 1  # a truncated message at the end of the datagram
             mav.buf, mav.buf_index = bytearray(), 0
+            room = MAX_MESSAGES_PER_POLL - len(out)
+            out.extend(parsed[:room])
+            self._backlog.extend(parsed[room:])
         return out
+
+    @property
+    def pending(self) -> bool:
+        """Whether messages already received wait for the next :meth:`poll`."""
+        return bool(self._backlog)
 
     def _count(self, msg: Any, out: list[Any]) -> None:
         if msg.get_type() == "BAD_DATA":
@@ -127,7 +151,7 @@ class MavlinkLink:
             Parsed pymavlink messages in arrival order (BAD_DATA excluded), possibly empty.
         """
         out = self._drain()
-        if not out and timeout_s > 0 and self._readable(timeout_s):
+        if not out and timeout_s > 0 and not self._backlog and self._readable(timeout_s):
             out = self._drain()
         return out
 

@@ -1,12 +1,18 @@
-"""The project's default landing pad image, drawn procedurally (no downloaded art).
+"""The project's landing pad images, drawn procedurally (no downloaded art).
+
+Three kinds: ``default`` (:func:`make_pad`, rich in keypoints), ``paper`` (:func:`make_paper_pad`,
+the low-texture style of the paper's pad: a bold white "H" in a white ring on a plain
+background only slightly darker than the sim's ground) and ``fiducial``
+(:func:`make_fiducial_pad`: one big AprilTag 36h11 and four small ones).
 
 The pad is square: a thick dark border (for a future border-based detector) around a
 deterministic, non-symmetric pattern at several scales, so that feature detectors (SIFT, ORB)
 find many distinctive keypoints whether the pad spans ~60 px or its full resolution, and so that
 the homography's orientation is unique (one marked corner, text, no rotational symmetry).
 
-Run ``python -m services.sim.padgen OUT.png [SIZE_PX] [SEED]`` to write it; the committed
-``services/assets/pad.png`` is ``make_pad()`` with the defaults.
+Run ``python -m services.sim.padgen OUT.png [SIZE_PX] [SEED] [--kind KIND]`` to write one; the
+committed ``services/assets/pad.png``, ``pad_paper.png`` and ``pad_fiducial.png`` are the three
+kinds with the defaults.
 """
 
 from __future__ import annotations
@@ -122,15 +128,109 @@ def make_pad(size_px: int = DEFAULT_SIZE_PX, seed: int = 0) -> np.ndarray:
     return img
 
 
+# Paper-style pad: plain background a little darker than the sim's ground (grey ~102, BGR
+# 70/105/110), a white ring and a bold white H; no other texture.
+PAPER_BACKGROUND_BGR = (62, 92, 98)  # grey level ~90: "barely darker than the grass"
+PAPER_FIGURE_BGR = (245, 245, 245)
+
+
+def make_paper_pad(size_px: int = DEFAULT_SIZE_PX) -> np.ndarray:
+    """Draw the paper-style, low-texture pad: a bold white H in a white ring, plain background.
+
+    The figure is symmetric under a half turn (as helipads are), so its orientation is only
+    defined up to 180 deg; the observation (theta folded by 90 deg) does not need more.
+
+    Args:
+        size_px: side of the square image [px], at least 64.
+
+    Returns:
+        The pad, BGR uint8, shape (size_px, size_px, 3).
+
+    Raises:
+        ValueError: if ``size_px`` < 64.
+    """
+    if size_px < 64:
+        raise ValueError(f"size_px must be at least 64, got {size_px}")
+    s = size_px / 512.0
+
+    def p(v: float) -> int:
+        return int(round(v * s))
+
+    img = np.full((size_px, size_px, 3), PAPER_BACKGROUND_BGR, dtype=np.uint8)
+    line = cv2.LINE_AA
+    centre = (p(255.5), p(255.5))
+    cv2.circle(img, centre, p(200), PAPER_FIGURE_BGR, max(1, p(30)), line)
+    # The H: two bars and a cross bar, on the 512 canvas.
+    for x0, y0, x1, y1 in ((160, 140, 210, 372), (302, 140, 352, 372), (210, 231, 302, 281)):
+        cv2.rectangle(img, (p(x0), p(y0)), (p(x1), p(y1)), PAPER_FIGURE_BGR, -1, line)
+    return img
+
+
+FIDUCIAL_DICTIONARY = "DICT_APRILTAG_36h11"
+# (id, top-left x, top-left y, side) on the 512 canvas: one big tag for height, four small ones
+# in the corners for the last metre (when the big one overflows the frame).
+# White gaps of 20 canvas px keep the small tags' contours apart from the big one's when the
+# pad is seen small.
+FIDUCIAL_LAYOUT = ((0, 96, 96, 320), (1, 12, 12, 64), (2, 436, 12, 64), (3, 436, 436, 64),
+                   (4, 12, 436, 64))
+
+
+def make_fiducial_pad(size_px: int = DEFAULT_SIZE_PX) -> np.ndarray:
+    """Draw the fiducial pad: AprilTag 36h11 id 0 (big, centred) and ids 1-4 (small, corners).
+
+    Args:
+        size_px: side of the square image [px], at least 256.
+
+    Returns:
+        The pad, BGR uint8, shape (size_px, size_px, 3).
+
+    Raises:
+        ValueError: if ``size_px`` < 256.
+    """
+    if size_px < 256:
+        raise ValueError(f"size_px must be at least 256, got {size_px}")
+    s = size_px / 512.0
+    img = np.full((size_px, size_px), 240, dtype=np.uint8)
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, FIDUCIAL_DICTIONARY))
+    for marker_id, x, y, side in FIDUCIAL_LAYOUT:
+        x0, y0, n = int(round(x * s)), int(round(y * s)), int(round(side * s))
+        img[y0:y0 + n, x0:x0 + n] = cv2.aruco.generateImageMarker(dictionary, marker_id, n)
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+
+
+KINDS = ("default", "paper", "fiducial")
+
+
+def make_kind(kind: str, size_px: int = DEFAULT_SIZE_PX, seed: int = 0) -> np.ndarray:
+    """The pad of this kind (see the module docstring); ``seed`` only affects ``default``.
+
+    Raises:
+        ValueError: on an unknown kind or a too small size.
+    """
+    if kind == "default":
+        return make_pad(size_px, seed)
+    if kind == "paper":
+        return make_paper_pad(size_px)
+    if kind == "fiducial":
+        return make_fiducial_pad(size_px)
+    raise ValueError(f"unknown pad kind {kind!r}; expected one of {KINDS}")
+
+
 def main(argv: list[str]) -> int:
-    """Write the pad: ``OUT.png [SIZE_PX] [SEED]``; returns the exit status."""
-    if not 1 <= len(argv) <= 3:
-        print("usage: python -m services.sim.padgen OUT.png [SIZE_PX] [SEED]", file=sys.stderr)
+    """Write a pad: ``OUT.png [SIZE_PX] [SEED] [--kind KIND]``; returns the exit status."""
+    kind = "default"
+    if "--kind" in argv:
+        i = argv.index("--kind")
+        kind = argv[i + 1] if i + 1 < len(argv) else ""
+        argv = argv[:i] + argv[i + 2:]
+    if not 1 <= len(argv) <= 3 or kind not in KINDS:
+        print("usage: python -m services.sim.padgen OUT.png [SIZE_PX] [SEED] "
+              f"[--kind {'|'.join(KINDS)}]", file=sys.stderr)
         return 2
     size_px = int(argv[1]) if len(argv) > 1 else DEFAULT_SIZE_PX
     seed = int(argv[2]) if len(argv) > 2 else 0
     out = Path(argv[0])
-    if not cv2.imwrite(str(out), make_pad(size_px, seed)):
+    if not cv2.imwrite(str(out), make_kind(kind, size_px, seed)):
         print(f"could not write {str(out)!r}", file=sys.stderr)
         return 1
     return 0

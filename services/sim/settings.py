@@ -2,53 +2,34 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import SettingsConfigDict
 
 from services.runtime.settings import ServiceSettings
-
-Axis = Literal["forward", "back", "left", "right"]
-_AXIS_DIR = {"forward": (1, 0), "back": (-1, 0), "right": (0, 1), "left": (0, -1)}
+from services.sim.scenario import Scenario, scenario
 
 
 class SimSettings(ServiceSettings):
     """Everything the sim service is configured by. Units are in the names.
 
-    World: the vehicle starts disarmed on the ground at the NED origin (home, ground z = 0). The
-    pad lies on the ground at a seeded offset within ``pad_offset_max_m`` of it, with a seeded yaw;
-    the vehicle's start yaw is seeded too. ``pad_north_m``/``pad_east_m``, ``pad_yaw_rad`` and
-    ``vehicle_yaw_rad`` fix those values instead (the seeded draws stay the same for the rest).
+    The world (start, vehicle, camera, wind, latency, estimator, rangefinder, pad) is the
+    scenario ``scenario`` (see :mod:`services.sim.scenario`) with ``scenario_overrides``
+    applied, dotted keys such as ``{"wind.mean_mps": 5, "camera.width_px": 320}`` (env:
+    ``PADLAND_SIM_SCENARIO_OVERRIDES`` as JSON). The vehicle starts disarmed on the ground at
+    the NED origin (home, ground z = 0); ``seed`` draws the pad's offset and yaw, the start yaw,
+    the ground texture and every noise.
     """
 
     model_config = SettingsConfigDict(env_prefix="PADLAND_SIM_", extra="forbid")
     section: ClassVar[str] = "sim"
 
-    seed: int = 1
+    seed: int = Field(default=1, ge=0, lt=2**32)  # numpy's seed range
     pad_path: Path | None = None  # None: the bundled services/assets/pad.png
-    pad_size_m: float = Field(default=1.0, gt=0.0, le=50.0)
-    pad_offset_max_m: float = Field(default=1.5, ge=0.0, le=1000.0)
-    pad_north_m: float | None = None
-    pad_east_m: float | None = None
-    pad_yaw_rad: float | None = None
-    vehicle_yaw_rad: float | None = None
-
-    camera_width_px: int = Field(default=640, ge=16, le=8192)
-    camera_height_px: int = Field(default=480, ge=16, le=8192)
-    camera_hfov_rad: float = Field(default=2.0, gt=0.0, lt=math.pi)
-    camera_rate_hz: float = Field(default=20.0, gt=0.0, le=1000.0)
-    image_x_axis: Axis = "right"
-    image_y_axis: Axis = "back"
-
-    tau_xy_s: float = Field(default=0.35, gt=0.0, le=10.0)
-    tau_z_s: float = Field(default=0.3, gt=0.0, le=10.0)
-    tau_yaw_s: float = Field(default=0.25, gt=0.0, le=10.0)
-    max_speed_xy_mps: float = Field(default=12.0, gt=0.0, le=50.0)
-    max_speed_up_mps: float = Field(default=3.0, gt=0.0, le=20.0)
-    max_speed_down_mps: float = Field(default=3.0, gt=0.0, le=20.0)
+    scenario: str = "ideal"
+    scenario_overrides: dict[str, Any] = Field(default_factory=dict)
 
     home_lat_deg: float = Field(default=47.397742, ge=-90.0, le=90.0)
     home_lon_deg: float = Field(default=8.545594, ge=-180.0, le=180.0)
@@ -59,11 +40,28 @@ class SimSettings(ServiceSettings):
     takeoff_speed_mps: float = Field(default=1.5, gt=0.0, le=10.0)
     land_speed_mps: float = Field(default=0.7, gt=0.0, le=10.0)
     takeoff_alt_m: float = Field(default=2.5, gt=0.0, le=1000.0)
+    rtl_return_alt_m: float = Field(default=30.0, gt=0.0, le=1000.0)  # PX4's RTL_RETURN_ALT
+    rtl_descend_alt_m: float = Field(default=10.0, gt=0.0, le=1000.0)  # PX4's RTL_DESCEND_ALT
     position_rate_hz: float = Field(default=30.0, gt=0.0, le=1000.0)
 
-    mavlink_connection: str = "udpout:127.0.0.1:14540"
+    estimator_ready_s: float = Field(default=3.0, ge=0.0, le=600.0)  # arming refused before
+    mavlink_connection: str = "udpout:127.0.0.1:14540"  # PX4 SITL's offboard-API link
+    gcs_connection: str = "udpout:127.0.0.1:14550"  # PX4 SITL's GCS link; "" for none
+    # "stand_in": the sim flies its own PX4 stand-in. "px4_sih": camera only, rendering the true
+    # state a real PX4 SIH publishes as HIL_STATE_QUATERNION on hil_state_connection (19410+N).
+    pose_source: Literal["stand_in", "px4_sih"] = "stand_in"
+    hil_state_connection: str = "udpin:127.0.0.1:19410"
     lockstep: bool = True
-    lockstep_timeout_s: float = Field(default=1.0, gt=0.0, le=600.0)
+    # [s] wall; a loaded 2-core machine held one answer past 1 s (seen twice on 2026-12-14), and a
+    # timeout makes the run unrepeatable; a dead pipeline still only slows the sim down
+    lockstep_timeout_s: float = Field(default=3.0, gt=0.0, le=600.0)
+    # [s] wall; time stays at 0 up to this long waiting for padland's gateway to engage
+    # lockstep (padland up sets 3 s: no frame in real time, the run repeats); 0: real time
+    # until it engages, as any MAVLink client expects of a SITL
+    lockstep_start_wait_s: float = Field(default=0.0, ge=0.0, le=600.0)
+    # Frames as JPEG of this quality (1-100; 0: raw, the default on one host): for a detector
+    # on another machine (docs/deployment.md has the bandwidths measured).
+    jpeg_quality: int = Field(default=0, ge=0, le=100)
 
     @field_validator("pad_path")
     @classmethod
@@ -72,43 +70,30 @@ class SimSettings(ServiceSettings):
             raise ValueError(f"pad image {str(value)!r} does not exist or is not a file")
         return value
 
-    @field_validator("camera_rate_hz")
-    @classmethod
-    def _period_is_whole_ms(cls, value: float) -> float:
-        period_ms = 1000.0 / value
-        if abs(period_ms - round(period_ms)) > 1e-9 or round(period_ms) < 1:
-            raise ValueError(f"camera_rate_hz={value!r} gives a period of {period_ms!r} ms; it "
-                             f"must be a whole number of ms (lockstep matches time_boot_ms), e.g. "
-                             f"20, 25, 50")
-        return value
+    @model_validator(mode="after")
+    def _scenario_exists(self) -> SimSettings:
+        self.world_scenario()  # raises ValueError naming the bad name or key
+        return self
 
-    @field_validator("mavlink_connection")
+    def world_scenario(self) -> Scenario:
+        """The scenario these settings name, with their overrides.
+
+        Raises:
+            ValueError: for an unknown scenario name or key, or a bad value.
+        """
+        return scenario(self.scenario, self.scenario_overrides)
+
+    @field_validator("mavlink_connection", "gcs_connection")
     @classmethod
-    def _connection_has_kind(cls, value: str) -> str:
+    def _connection_has_kind(cls, value: str, info) -> str:  # noqa: ANN001
+        if info.field_name == "gcs_connection" and value == "":
+            return value
         if not value.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "/dev/", "COM")):
-            raise ValueError(f"mavlink_connection {value!r} must look like udpout:HOST:PORT, "
+            raise ValueError(f"{info.field_name} {value!r} must look like udpout:HOST:PORT, "
                              f"udpin:HOST:PORT, tcp:HOST:PORT or /dev/ttyUSB0,921600")
         return value
-
-    @field_validator("pad_yaw_rad", "vehicle_yaw_rad", "pad_north_m", "pad_east_m")
-    @classmethod
-    def _finite(cls, value: float | None) -> float | None:
-        if value is not None and not math.isfinite(value):
-            raise ValueError(f"must be finite, got {value!r}")
-        return value
-
-    @model_validator(mode="after")
-    def _mounting_is_perpendicular(self) -> SimSettings:
-        ax, ay = _AXIS_DIR[self.image_x_axis], _AXIS_DIR[self.image_y_axis]
-        if ax[0] * ay[0] + ax[1] * ay[1] != 0:
-            raise ValueError(f"image_x_axis={self.image_x_axis!r} and image_y_axis="
-                             f"{self.image_y_axis!r} must be perpendicular body axes")
-        if (self.pad_north_m is None) != (self.pad_east_m is None):
-            raise ValueError(f"give both pad_north_m and pad_east_m or neither (got "
-                             f"{self.pad_north_m!r}, {self.pad_east_m!r})")
-        return self
 
     @property
     def period_ms(self) -> int:
         """The camera (and sim step) period [ms]."""
-        return round(1000.0 / self.camera_rate_hz)
+        return self.world_scenario().camera.period_ms

@@ -8,8 +8,10 @@ Writes:
     ``padland/<vehicle>/tracker/status`` (:class:`schemas.ServiceStatus`).
 
 Settings (env ``PADLAND_TRACKER_``, YAML section ``tracker``; defaults in :mod:`.settings`):
-    q_diag 1e-4 x10, r_diag (1e-4, 1e-4, 1e-2, 1e-2, 1e-2), p0_diag (2, 2, 5, 5, 5.625,
-    1e-3 x5), tracking_max_age_s 0.25, lost_after_s 1.0, gate_mahalanobis None (off).
+    r_std, q_accel, p0_rate_std (measured, see :mod:`.track`), tracking_max_age_s 0.25,
+    lost_after_s 1.0, gate_chi2 20.515 (chi-square 5 dof, 0.999), reinit_after_rejections 5.
+    The published covariance is P in the state's units [px^2, rad^2, (px/s)^2, (rad/s)^2].
+    Status counters: ``gated_out``, ``reinitialised``, ``ignored_out_of_order``.
 
 Core: :mod:`.kalman` (predict/update) and :mod:`.track` (:class:`~.track.PadTrack`).
 """

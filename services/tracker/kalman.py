@@ -18,6 +18,12 @@ DIM_Z = 5  # observation size
 DIM_X = 10  # state size
 THETA_INDEX = 4  # index of theta in z and x
 
+# Upper quantiles of the chi-square distribution with 5 degrees of freedom (DIM_Z): the squared
+# Mahalanobis distance y' S^-1 y of a correctly modelled observation exceeds CHI2_5DOF[p] with
+# probability 1 - p (standard tables, e.g. NIST/SEMATECH e-Handbook 1.3.6.7.4; checked against
+# scipy.stats.chi2.ppf in the tests).
+CHI2_5DOF = {0.95: 11.070, 0.99: 15.086, 0.995: 16.750, 0.999: 20.515}
+
 # H = [I5 0]: the observation is the first half of the state (eq. obs).
 H = np.hstack([np.eye(DIM_Z), np.zeros((DIM_Z, DIM_Z))])
 H.setflags(write=False)
@@ -35,7 +41,8 @@ class UpdateResult:
         y: innovation, shape (m,).
         S: innovation covariance, shape (m, m).
         K: Kalman gain, shape (n, m).
-        mahalanobis: sqrt(y' S^-1 y), for gating.
+        mahalanobis: sqrt(y' S^-1 y), for gating (its square is chi-square distributed with m
+            degrees of freedom when the model's noise is right).
     """
 
     x: np.ndarray
@@ -58,6 +65,32 @@ def transition(dt_s: float) -> np.ndarray:
     F = np.eye(DIM_X)  # noqa: N806
     F[:DIM_Z, DIM_Z:] = dt_s * np.eye(DIM_Z)
     return F
+
+
+def white_noise_acceleration_q(dt_s: float, q_accel: np.ndarray) -> np.ndarray:
+    """Process noise Q(dt) of the constant-velocity model driven by white-noise acceleration.
+
+    Each observed quantity i (x_c, y_c, O_w, O_h, theta) and its rate form a [position, rate]
+    pair whose acceleration is continuous white noise of spectral density q_i. Integrating it
+    over dt (the exact discretisation, filterpy's ``Q_continuous_white_noise``) gives
+    Q_pp = q dt^3 / 3, Q_pr = q dt^2 / 2, Q_rr = q dt. Because Q grows with dt, the filter's
+    bandwidth in seconds is the same at any frame rate, and a long gap (coasting) widens P as
+    the model says it should.
+
+    Args:
+        dt_s: time step [s], >= 0.
+        q_accel: the five spectral densities, shape (5,) [px^2/s^3 x4, rad^2/s^3].
+
+    Returns:
+        Q, shape (10, 10), in the state's order [quantities, rates].
+    """
+    q = np.asarray(q_accel, dtype=np.float64)
+    Q = np.zeros((DIM_X, DIM_X))  # noqa: N806
+    idx = np.arange(DIM_Z)
+    Q[idx, idx] = q * dt_s**3 / 3.0
+    Q[idx, idx + DIM_Z] = Q[idx + DIM_Z, idx] = q * dt_s**2 / 2.0
+    Q[idx + DIM_Z, idx + DIM_Z] = q * dt_s
+    return Q
 
 
 def wrap_theta_residual(z: np.ndarray, Hx: np.ndarray) -> np.ndarray:  # noqa: N803

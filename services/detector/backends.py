@@ -1,0 +1,950 @@
+"""Detector backends behind the one :class:`~.detector.Detection` (pure core, no I/O).
+
+Every backend has a ``name``, ``detect(image, prior=None) -> Detection`` and ``reset()``; build
+one with :func:`make_backend`. The tracker's prediction for the frame, when there is one, comes
+in as a :class:`Prior`; backends may keep temporal state (the last good homography), which
+``reset()`` forgets.
+
+- ``feature``: SIFT / ORB keypoints, ratio test, RANSAC / MAGSAC++ (:class:`.PadDetector`); with
+  a prior it searches a region of interest around the predicted pad, downscaled when the pad
+  is large.
+- ``direct``: keypoint-free, intensity-based homography refinement (OpenCV's ECC,
+  ``findTransformECC`` with ``MOTION_HOMOGRAPHY``, coarse to fine), initialised from its last
+  homography or the prior's; validated by the ECC correlation and the quad's plausibility.
+- ``global``: (re)acquisition without keypoints: a rotation-invariant (radially averaged)
+  template matched by normalised cross-correlation at several scales on a downsampled frame,
+  the rotation found by circular correlation of polar images against the template over a full
+  turn, then ECC; a candidate is only reported when its ECC correlation passes a threshold
+  measured on pad-free renders.
+- ``fiducial``: ArUco / AprilTag markers (``cv2.aruco``) found once in the template; the
+  homography from the detected markers' corners mapped to their template positions.
+- ``auto``: fiducial (if the template has markers) or global acquisition, then ``direct``
+  tracking in a region around the last pose moved by the tracker's prediction; after a miss it
+  searches around the prior, then the full frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from schemas.angles import fold_angle
+from services.detector.detector import (
+    Detection,
+    DetectorParams,
+    PadDetector,
+    to_gray,
+    work_image,
+)
+from services.detector.geometry import (
+    SearchRegion,
+    observation_from_corners,
+    plausibility,
+    project,
+    template_points,
+)
+
+BACKEND_NAMES = ("feature", "direct", "global", "fiducial", "auto")
+
+
+@dataclass(frozen=True)
+class Prior:
+    """What the tracker predicts for this frame.
+
+    Attributes:
+        centroid_px: predicted pad centre (x, y) [px].
+        width_px: predicted O_w [px].
+        height_px: predicted O_h [px].
+        theta_rad: predicted orientation, folded into [-pi/4, pi/4) [rad].
+        homography: the last good template -> image homography, shape (3, 3), or None.
+    """
+
+    centroid_px: tuple[float, float]
+    width_px: float
+    height_px: float
+    theta_rad: float
+    homography: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class BackendParams:
+    """Parameters of every backend (each uses its own).
+
+    Attributes:
+        feature: the feature backend's parameters (its ``limits`` apply to every backend).
+        roi_margin_frac: region of interest margin on each side, fraction of the pad's size.
+        roi_min_side_px: smallest region of interest side [px].
+        track_pad_px: a region is downscaled so that the pad spans at most this [px].
+        direct_min_correlation: ECC correlation below which ``direct`` says invalid.
+        direct_max_iterations: ECC iterations per pyramid level.
+        direct_eps: ECC convergence threshold (change of the warp).
+        direct_max_template_px: side of the largest template level ECC uses [px].
+        global_frame_width_px: width the frame is downscaled to for global matching [px].
+        global_min_pad_px: smallest pad side searched, in downscaled px.
+        global_scale_step: ratio of consecutive template sizes.
+        global_candidates: best NCC peaks verified per frame.
+        global_min_correlation: ECC correlation a global candidate needs.
+        global_min_score: ECC correlation + polar NCC (:class:`PolarMatcher`) an acquired (or
+            small, < 45 px) pad needs. Measured on sim renders of the 3 pads at 4-8.5 m, and
+            180 pad-free frames per pad (plain, blurred, dark + noise), 8 candidates each: fits
+            of >= 30 px on pad-free ground at most 1.37, true pads at least 1.65.
+        global_min_score_tiny: the same below 30 px, where ECC fits texture best: pad-free at
+            most 1.60 (default pad), true pads at least 1.65 (paper pad), 1.79 (the others).
+        fiducial_dictionary: ``cv2.aruco`` dictionary name, e.g. "DICT_APRILTAG_36h11".
+        fiducial_ids: marker ids used (empty: every marker found in the template).
+        fiducial_refine: refine the markers' homography with ECC over the whole pad (kept
+            only if ECC validates it): marker corners of a ~20 px tag are off by 1-2 px, which
+            the extrapolation to the pad's corners doubles.
+    """
+
+    feature: DetectorParams = field(default_factory=DetectorParams)
+    roi_margin_frac: float = 0.6
+    roi_min_side_px: int = 96
+    track_pad_px: float = 160.0
+    direct_min_correlation: float = 0.8
+    direct_max_iterations: int = 40
+    direct_eps: float = 1e-3
+    direct_max_template_px: int = 128
+    global_frame_width_px: int = 320
+    global_min_pad_px: float = 10.0
+    global_scale_step: float = 1.2
+    global_candidates: int = 3
+    global_min_correlation: float = 0.8
+    global_min_score: float = 1.5
+    global_min_score_tiny: float = 1.62
+    fiducial_dictionary: str = "DICT_APRILTAG_36h11"
+    fiducial_ids: tuple[int, ...] = ()
+    fiducial_refine: bool = True
+
+
+class Backend(Protocol):
+    """A pad detector: one image (and the tracker's prior) in, one detection out."""
+
+    name: str
+
+    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+        """Detect the pad; ``image`` uint8 gray or BGR, not modified."""
+        ...
+
+    def reset(self) -> None:
+        """Forget temporal state (e.g. after the track was lost)."""
+        ...
+
+
+def prior_corners(prior: Prior) -> np.ndarray:
+    """The prior's pad quad, a rotated rectangle, shape (4, 2) [px].
+
+    The corner order is the template's up to the pad's four-fold symmetry.
+    """
+    c, s = math.cos(prior.theta_rad), math.sin(prior.theta_rad)
+    ex = np.array([c, s]) * 0.5 * prior.width_px
+    ey = np.array([-s, c]) * 0.5 * prior.height_px
+    ctr = np.asarray(prior.centroid_px, dtype=np.float64)
+    return np.array([ctr - ex - ey, ctr + ex - ey, ctr + ex + ey, ctr - ex + ey])
+
+
+def prior_from_state(x: np.ndarray | list[float], dt_s: float,
+                     homography: np.ndarray | None = None) -> Prior:
+    """The tracker's state X (eq. 5) moved ``dt_s`` ahead at its rates, as a :class:`Prior`.
+
+    Args:
+        x: [x_c, y_c, O_w, O_h, theta, and their rates], shape (10,) [px, rad, px/s, rad/s].
+        dt_s: time from the state's stamp to the frame's [s].
+        homography: the last good homography, passed through.
+    """
+    v = np.asarray(x, dtype=np.float64)
+    p = v[:5] + v[5:10] * dt_s
+    return Prior((float(p[0]), float(p[1])), float(p[2]), float(p[3]),
+                 float(fold_angle(p[4])), homography)
+
+
+def detection_from_homography(H: np.ndarray, template_size_px: tuple[int, int],  # noqa: N803
+                              image_w: int, image_h: int, params: BackendParams, backend: str,
+                              matches: int = 0, inliers: int = 0,
+                              score: float | None = None) -> Detection:
+    """A detection from a template -> image homography, invalid if the quad is implausible."""
+    pts = project(H, template_points(*template_size_px))
+    corners, centre = pts[:4], pts[4]
+    why = plausibility(corners, image_w, image_h, params.feature.limits)
+    if why:
+        return Detection(False, f"homography: {why}", matches=matches, inliers=inliers,
+                         backend=backend, score=score)
+    centroid, width_px, height_px, theta_rad = observation_from_corners(corners, centre)
+    return Detection(True, "", matches=matches, inliers=inliers, homography=H,
+                     corners_px=corners, centroid_px=centroid, width_px=width_px,
+                     height_px=height_px, theta_rad=theta_rad, backend=backend, score=score)
+
+
+def _region_tuple(region: SearchRegion | None) -> tuple[int, int, int, int] | None:
+    if region is None:
+        return None
+    return (region.x0_px, region.y0_px, region.x1_px, region.y1_px)
+
+
+class FeatureBackend:
+    """SIFT / ORB (:class:`.PadDetector`), in a region of interest around the prior if given.
+
+    Args:
+        template_image: the pad, uint8 gray or BGR.
+        params: backend parameters (``params.feature`` for the detector).
+
+    Raises:
+        ValueError: on bad parameters or a template without features.
+    """
+
+    name = "feature"
+
+    def __init__(self, template_image: np.ndarray, params: BackendParams | None = None) -> None:
+        self.params = params or BackendParams()
+        self.detector = PadDetector(template_image, self.params.feature)
+
+    def region(self, image_w: int, image_h: int, prior: Prior | None) -> SearchRegion | None:
+        """The region searched for ``prior`` (None: the full frame)."""
+        if prior is None:
+            return None
+        pts = (project(prior.homography, template_points(*self.detector.template_size_px))[:4]
+               if prior.homography is not None else prior_corners(prior))
+        return SearchRegion.around(pts, image_w, image_h, self.params.roi_margin_frac,
+                                   self.params.roi_min_side_px,
+                                   # SIFT finds the pad from ~60 px: keep it well above that.
+                                   max(2.0 * self.params.track_pad_px, 240.0))
+
+    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+        """Detect the pad, in the region around ``prior`` if given (see :meth:`region`)."""
+        gray = to_gray(image)
+        region = self.region(gray.shape[1], gray.shape[0], prior)
+        det = self.detector.detect(gray, region)
+        det.backend = self.name
+        det.search_region_px = _region_tuple(region)
+        return det
+
+    def reset(self) -> None:
+        """Nothing to forget: the feature backend has no temporal state."""
+
+
+def _mapping(scale_x: float, scale_y: float) -> np.ndarray:
+    """B, shape (3, 3): fine px = B @ coarse px for a copy resized by (scale_x, scale_y).
+
+    Pixel centres: x_fine + 0.5 = (x_coarse + 0.5) / scale_x.
+    """
+    return np.array([[1.0 / scale_x, 0.0, 0.5 / scale_x - 0.5],
+                     [0.0, 1.0 / scale_y, 0.5 / scale_y - 0.5], [0.0, 0.0, 1.0]])
+
+
+_HALF = _mapping(0.5, 0.5)  # level l px -> level l-1 px of a halving pyramid
+_HALF_INV = np.linalg.inv(_HALF)
+
+
+class EccAligner:
+    """Intensity-based homography refinement of the template in an image (OpenCV's ECC).
+
+    The template is kept as a small pyramid (largest side ``direct_max_template_px``); the image
+    region around the initial quad is cropped (a view) and downscaled so the pad spans at most
+    ``track_pad_px``, then ``findTransformECC(MOTION_HOMOGRAPHY)`` runs coarse to fine.
+
+    Args:
+        template_gray: the pad, uint8 (h, w).
+        params: backend parameters.
+    """
+
+    MIN_LEVEL_PX = 12  # [px] coarsest pyramid level's pad side
+    GAUSS = 5
+
+    def __init__(self, template_gray: np.ndarray, params: BackendParams) -> None:
+        self.params = params
+        h, w = template_gray.shape
+        self.template_size_px = (int(w), int(h))
+        k = min(1.0, params.direct_max_template_px / max(h, w))
+        top = cv2.resize(template_gray, (max(8, round(w * k)), max(8, round(h * k))),
+                         interpolation=cv2.INTER_AREA)
+        self.levels = [top]
+        while min(self.levels[-1].shape) >= 2 * self.MIN_LEVEL_PX:
+            lh, lw = self.levels[-1].shape
+            self.levels.append(cv2.resize(self.levels[-1], (lw // 2, lh // 2),
+                                          interpolation=cv2.INTER_AREA))
+        # level px -> full template px, per level (halvings are exact only for even sides)
+        self._to_template = [
+            _mapping(lvl.shape[1] / w, lvl.shape[0] / h) for lvl in self.levels]
+        self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
+                          params.direct_max_iterations, params.direct_eps)
+
+    def refine(self, gray: np.ndarray, H0: np.ndarray,  # noqa: N803 (paper's H)
+               ) -> tuple[np.ndarray | None, float, str, SearchRegion | None]:
+        """Align the template to ``gray`` starting from ``H0`` (template -> image).
+
+        Returns:
+            (H or None, ECC correlation (0 if it failed), reason when it failed, region used).
+        """
+        ih, iw = gray.shape
+        corners = project(H0, template_points(*self.template_size_px))[:4]
+        region = SearchRegion.around(corners, iw, ih, self.params.roi_margin_frac, 32,
+                                     self.params.track_pad_px)
+        if region is None:
+            return None, 0.0, "prior quad outside the image", None
+        work = work_image(gray, region)
+        side_work_px = math.sqrt(max(_quad_area(corners), 1.0)) * region.scale
+        # The finest template level at most 1.3x the pad's size in the work image: a template
+        # much finer than the image would compare sharp edges with blurred ones (measured: ECC
+        # correlation 0.77 instead of 0.90 on a blurred 31 px pad with the 64 px level).
+        top = 0
+        while top + 1 < len(self.levels) and self.levels[top].shape[1] > 1.3 * side_work_px:
+            top += 1
+        H = np.linalg.inv(region.to_image()) @ H0 @ self._to_template[top]  # noqa: N806
+        # Coarse to fine: the image halved as often as the template levels below ``top`` allow.
+        n_coarse = 0
+        while (top + n_coarse + 1 < len(self.levels)
+               and side_work_px / 2 ** (n_coarse + 1) >= 2 * self.MIN_LEVEL_PX):
+            n_coarse += 1
+        images = [work]
+        for _ in range(n_coarse):
+            images.append(cv2.pyrDown(images[-1]))
+        for _ in range(n_coarse):
+            H = _HALF_INV @ H @ _HALF  # noqa: N806
+        rho = 0.0
+        for c in range(n_coarse, -1, -1):
+            img = images[c]
+            if min(img.shape) < 8:
+                return None, 0.0, "region too small", region
+            warp = (H / H[2, 2]).astype(np.float32)
+            try:
+                rho, warp = cv2.findTransformECC(self.levels[top + c], img, warp,
+                                                 cv2.MOTION_HOMOGRAPHY, self._criteria, None,
+                                                 self.GAUSS)
+            except cv2.error:
+                return None, 0.0, "ECC did not converge", region
+            H = warp.astype(np.float64)  # noqa: N806
+            if c:
+                H = _HALF @ H @ _HALF_INV  # noqa: N806
+        H_img = region.to_image() @ H @ np.linalg.inv(self._to_template[top])  # noqa: N806
+        return H_img, float(rho), "", region
+
+
+MIN_VISIBLE_FRACTION = 0.3  # ECC results need this much of the pad inside the image
+SMALL_PAD_PX = 45.0  # [px] below this side, tracked ECC results are verified like acquired ones
+TINY_PAD_PX = 30.0  # [px] below this side, global_min_score_tiny applies
+_GRID = (np.stack(np.meshgrid(np.linspace(0.05, 0.95, 10), np.linspace(0.05, 0.95, 10)),
+                  axis=-1).reshape(-1, 2))
+
+
+def visible_fraction(H: np.ndarray, template_size_px: tuple[int, int],  # noqa: N803
+                     image_w: int, image_h: int) -> float:
+    """Fraction of the pad (a 10x10 grid over the template) that ``H`` maps into the image."""
+    w, h = template_size_px
+    pts = project(H, _GRID * (w, h) - 0.5)
+    inside = ((pts[:, 0] >= -0.5) & (pts[:, 0] <= image_w - 0.5)
+              & (pts[:, 1] >= -0.5) & (pts[:, 1] <= image_h - 0.5))
+    return float(np.count_nonzero(inside)) / len(pts)
+
+
+def _subpixel_peak(res: np.ndarray, px: int, py: int) -> tuple[float, float]:
+    """The peak of a correlation map refined by a parabola through its neighbours."""
+
+    def offset(a: float, b: float, c: float) -> float:
+        d = a - 2.0 * b + c
+        return 0.0 if d >= 0.0 else float(np.clip(0.5 * (a - c) / d, -0.5, 0.5))
+
+    h, w = res.shape
+    fx = px + (offset(res[py, px - 1], res[py, px], res[py, px + 1]) if 0 < px < w - 1 else 0.0)
+    fy = py + (offset(res[py - 1, px], res[py, px], res[py + 1, px]) if 0 < py < h - 1 else 0.0)
+    return float(fx), float(fy)
+
+
+def _quad_area(c: np.ndarray) -> float:
+    """Shoelace area of a quad, shape (4, 2) [px^2] (absolute)."""
+    return 0.5 * abs(float(np.sum(c[:, 0] * np.roll(c[:, 1], -1)
+                                  - c[:, 1] * np.roll(c[:, 0], -1))))
+
+
+def _similarity(template_size_px: tuple[int, int], centre_px: tuple[float, float],
+                side_px: float, angle_rad: float, aspect: float = 1.0) -> np.ndarray:
+    """Template -> image: centred at ``centre_px``, turned by ``angle_rad`` (x towards y).
+
+    The template's width is scaled to ``side_px``, its height by ``1 / aspect`` as much.
+    """
+    w, h = template_size_px
+    s = side_px / w
+    c, si = math.cos(angle_rad), math.sin(angle_rad)
+    to_centre = np.array([[1.0, 0.0, -(w - 1) / 2.0], [0.0, 1.0, -(h - 1) / 2.0], [0, 0, 1.0]])
+    rot = np.array([[c, -si, 0.0], [si, c, 0.0], [0.0, 0.0, 1.0]])
+    scale = np.diag([s, s / aspect, 1.0])
+    place = np.array([[1.0, 0.0, centre_px[0]], [0.0, 1.0, centre_px[1]], [0.0, 0.0, 1.0]])
+    return place @ rot @ scale @ to_centre
+
+
+def homography_from_prior(prior: Prior, template_size_px: tuple[int, int],
+                          quarter_turns: int = 0) -> np.ndarray:
+    """A template -> image homography matching the prior's quad.
+
+    Turned by ``quarter_turns`` quarter turns: the prior's theta is folded, the pad's
+    orientation is one of four.
+    """
+    return _similarity(template_size_px, prior.centroid_px, prior.width_px,
+                       prior.theta_rad + quarter_turns * math.pi / 2,
+                       aspect=prior.width_px / max(prior.height_px, 1e-6))
+
+
+def moved_by_prior(H: np.ndarray, template_size_px: tuple[int, int],  # noqa: N803
+                   prior: Prior) -> np.ndarray:
+    """``H`` moved (similarity about its centre) so its observation matches the prior's."""
+    pts = project(H, template_points(*template_size_px))
+    centroid, w_px, h_px, theta = observation_from_corners(pts[:4], pts[4])
+    k = math.sqrt(max(prior.width_px * prior.height_px, 1e-6) / max(w_px * h_px, 1e-6))
+    a = float(fold_angle(prior.theta_rad - theta))
+    c, s = math.cos(a) * k, math.sin(a) * k
+    to_origin = np.array([[1.0, 0.0, -centroid[0]], [0.0, 1.0, -centroid[1]], [0.0, 0.0, 1.0]])
+    rot = np.array([[c, -s, prior.centroid_px[0]], [s, c, prior.centroid_px[1]], [0, 0, 1.0]])
+    return rot @ to_origin @ H
+
+
+class PolarMatcher:
+    """The pad's rotation at a place, by circular correlation of polar images.
+
+    The template's inscribed disc is resampled on (angle, radius) = 360 x 48; an image disc
+    the same way; their zero-mean, radius-weighted correlation over all 360 shifts (one FFT)
+    gives the rotation and a normalised score (NCC in [-1, 1]) without keypoints. Independent of
+    ECC's 8-parameter fit, the score also verifies ECC's result: on the sim's pad-free ground,
+    ECC fits small templates to the texture with correlations up to ~0.9, but the polar NCC
+    there stays below 0.6 (measured, see BackendParams.global_min_score).
+
+    Args:
+        template_levels: the pad at decreasing sizes, uint8 (h, w) each.
+    """
+
+    ANGLES = 360  # 1 deg steps
+    RADII = 48
+
+    def __init__(self, template_levels: list[np.ndarray]) -> None:
+        # One polar template per template level (finest first): the image's disc is compared
+        # with the level as sharp as the pad in the image (a sharp template against a small,
+        # blurred pad scored 0.67 where the matching level scores ~0.8).
+        self._levels = []
+        self._w = (np.arange(self.RADII) + 0.5)[None, :]  # area element ~ r
+        for level in template_levels:
+            th, tw = level.shape
+            polar = self._polar(level, ((tw - 1) / 2.0, (th - 1) / 2.0), 0.5 * min(tw, th))
+            pt = polar - polar.mean()
+            self._levels.append((float(min(tw, th)), polar, np.conj(np.fft.rfft(pt, axis=0)),
+                                 float(np.sqrt((pt * pt * self._w).sum()))))
+        self.template = self._levels[0][1]
+
+    def _polar(self, img: np.ndarray, centre: tuple[float, float], radius: float) -> np.ndarray:
+        """Polar image, rows = angle (0..2 pi, image x towards y), columns = radius, float32."""
+        # WARP_FILL_OUTLIERS: without it the samples outside the image are left as whatever
+        # memory the output got (measured: 19 different results of 20 calls near an edge),
+        # which made detections, hence lockstep landings, unrepeatable.
+        p = cv2.warpPolar(img, (self.RADII, self.ANGLES), centre, radius,
+                          cv2.INTER_LINEAR | cv2.WARP_POLAR_LINEAR | cv2.WARP_FILL_OUTLIERS)
+        return p.astype(np.float32)
+
+    def rotation(self, gray: np.ndarray, centre: tuple[float, float], side_px: float
+                 ) -> tuple[float, float]:
+        """The pad's rotation at ``centre`` (pad side ``side_px``) and its polar NCC.
+
+        Returns:
+            (angle [rad] of the template x-axis in the image, NCC in [-1, 1]).
+        """
+        i = 0
+        while i + 1 < len(self._levels) and self._levels[i][0] > 1.3 * side_px:
+            i += 1
+        _, _, tpl_fft, tpl_norm = self._levels[i]
+        pi = self._polar(gray, centre, 0.5 * side_px)
+        pi -= pi.mean()
+        corr = np.fft.irfft((np.fft.rfft(pi * self._w, axis=0) * tpl_fft).sum(axis=1),
+                            n=self.ANGLES)
+        k = int(np.argmax(corr))
+        norm = float(np.sqrt((pi * pi * self._w).sum())) * tpl_norm
+        return 2.0 * math.pi * k / self.ANGLES, float(corr[k] / max(norm, 1e-9))
+
+
+class DirectBackend:
+    """Keypoint-free tracking: ECC from the last homography (moved by the prior) or the prior.
+
+    Without a last homography or a prior there is nothing to start from: the detection is
+    invalid (use ``global`` or ``auto`` to acquire).
+
+    Args:
+        template_image: the pad, uint8 gray or BGR.
+        params: backend parameters.
+    """
+
+    name = "direct"
+
+    def __init__(self, template_image: np.ndarray, params: BackendParams | None = None) -> None:
+        self.params = params or BackendParams()
+        gray = to_gray(template_image)
+        self.template_size_px = (int(gray.shape[1]), int(gray.shape[0]))
+        self.aligner = EccAligner(gray, self.params)
+        self.polar = PolarMatcher(self.aligner.levels)
+        self._last_H: np.ndarray | None = None  # noqa: N815
+
+    def reset(self) -> None:
+        """Forget the last homography."""
+        self._last_H = None
+
+    def refine(self, gray: np.ndarray, H0: np.ndarray, name: str,  # noqa: N803
+               min_correlation: float, acquiring: bool = False) -> Detection:
+        """ECC from ``H0``, validated; a detection in image px.
+
+        Valid when the ECC correlation reaches ``min_correlation``, the quad is plausible,
+        enough of it is in the image, and, when ``acquiring`` or the pad is small (ECC then
+        fits texture too), the ECC correlation plus the polar NCC at the result reaches
+        ``global_min_score``.
+        """
+        H, rho, why, region = self.aligner.refine(gray, H0)  # noqa: N806
+        if H is None:
+            return Detection(False, why, backend=name, search_region_px=_region_tuple(region))
+        if rho < min_correlation:
+            return Detection(False, f"ECC correlation {rho:.2f} < {min_correlation:g}",
+                             backend=name, score=rho, search_region_px=_region_tuple(region))
+        visible = visible_fraction(H, self.template_size_px, gray.shape[1], gray.shape[0])
+        if visible < MIN_VISIBLE_FRACTION:
+            # ECC correlates only the part inside the image: a sliver can correlate well.
+            return Detection(False, f"only {visible:.0%} of the pad in the image", backend=name,
+                             score=rho, search_region_px=_region_tuple(region))
+        if acquiring or _quad_area(project(H, template_points(*self.template_size_px))[:4]) \
+                < SMALL_PAD_PX ** 2:
+            det = detection_from_homography(H, self.template_size_px, gray.shape[1],
+                                            gray.shape[0], self.params, name, score=rho)
+            if not det.valid:
+                return det
+            assert det.centroid_px is not None and det.width_px and det.height_px
+            _, ncc = self.polar.rotation(gray, (float(det.centroid_px[0]),
+                                                float(det.centroid_px[1])),
+                                         math.sqrt(det.width_px * det.height_px))
+            side_px = math.sqrt(det.width_px * det.height_px)
+            min_score = (self.params.global_min_score_tiny if side_px < TINY_PAD_PX
+                         else self.params.global_min_score)
+            if rho + ncc < min_score:
+                return Detection(False, f"ECC {rho:.2f} + polar NCC {ncc:.2f} < "
+                                 f"{min_score:g}", backend=name,
+                                 score=rho + ncc, search_region_px=_region_tuple(region))
+            det.score = rho + ncc
+            det.search_region_px = _region_tuple(region)
+            return det
+        det = detection_from_homography(H, self.template_size_px, gray.shape[1], gray.shape[0],
+                                        self.params, name, score=rho)
+        det.search_region_px = _region_tuple(region)
+        return det
+
+    def starts(self, prior: Prior | None) -> list[np.ndarray]:
+        """The initial homographies to try.
+
+        The last one (moved by the prior), else the prior's own at each of the four quarter
+        turns.
+        """
+        if self._last_H is not None:
+            return [self._last_H if prior is None
+                    else moved_by_prior(self._last_H, self.template_size_px, prior)]
+        if prior is None:
+            return []
+        if prior.homography is not None:
+            return [prior.homography]
+        return [homography_from_prior(prior, self.template_size_px, k) for k in range(4)]
+
+    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+        """Refine from the last homography or the prior (see :meth:`starts`)."""
+        gray = to_gray(image)
+        best = Detection(False, "direct: no last homography and no prior", backend=self.name)
+        for H0 in self.starts(prior):  # noqa: N806
+            det = self.refine(gray, H0, self.name, self.params.direct_min_correlation)
+            if det.valid and (not best.valid or (det.score or 0) > (best.score or 0)):
+                best = det
+            elif not best.valid:
+                best = det
+        self._last_H = best.homography if best.valid else None
+        return best
+
+
+class GlobalBackend:
+    """(Re)acquisition without keypoints: rotation-invariant NCC, polar rotation search, ECC.
+
+    1. The frame (or a region) is downscaled to ``global_frame_width_px`` wide; a radially
+       averaged copy of the template (rotation invariant) is matched with
+       ``TM_CCOEFF_NORMED`` at pad sizes from ``global_min_pad_px`` up in steps of
+       ``global_scale_step`` (on a further halved frame for big sizes, so templates stay small).
+    2. At the best peaks, a polar image of the frame around the peak is circularly
+       correlated with the template's over a full turn (1 deg steps): the rotation, all four
+       quarter turns included, comes from the template.
+    3. ECC refines the similarity to a homography; a candidate is valid only when its ECC
+       correlation reaches ``global_min_correlation`` and the quad is plausible.
+
+    Args:
+        template_image: the pad, uint8 gray or BGR.
+        params: backend parameters.
+    """
+
+    name = "global"
+    MAX_TEMPLATE_PX = 40  # [px] NCC templates at most this side (a coarser frame otherwise)
+
+    def __init__(self, template_image: np.ndarray, params: BackendParams | None = None) -> None:
+        self.params = params or BackendParams()
+        gray = to_gray(template_image)
+        self.template_size_px = (int(gray.shape[1]), int(gray.shape[0]))
+        self.direct = DirectBackend(gray, self.params)
+        self.polar = self.direct.polar
+        # Radial profile over [0, 0.5] of the pad's side, rotation-averaged.
+        self._profile = self.polar.template.mean(axis=0)
+        self._profile_r = (np.arange(PolarMatcher.RADII) + 0.5) / PolarMatcher.RADII * 0.5
+        self._radial_cache: dict[int, np.ndarray] = {}
+
+    def reset(self) -> None:
+        """Nothing to forget (acquisition is per frame)."""
+
+    def _radial_template(self, side_px: int) -> np.ndarray:
+        """The rotation-averaged pad disc, ``side_px`` square, float32."""
+        t = self._radial_cache.get(side_px)
+        if t is None:
+            c = (side_px - 1) / 2.0
+            yy, xx = np.mgrid[0:side_px, 0:side_px]
+            rho = np.hypot(xx - c, yy - c) / side_px
+            t = np.interp(rho, self._profile_r, self._profile).astype(np.float32)
+            self._radial_cache[side_px] = t
+        return t
+
+    def _recentre(self, gray: np.ndarray, x: float, y: float, side_px: float
+                  ) -> tuple[float, float]:
+        """The radial-template NCC peak within half a side of (x, y), for this side [px]."""
+        q = max(1.0, side_px / 32.0)  # work at most 32 px templates
+        half = 1.0 * side_px
+        h, w = gray.shape
+        x0, y0 = max(int(x - half), 0), max(int(y - half), 0)
+        x1, y1 = min(int(x + half) + 2, w), min(int(y + half) + 2, h)
+        region = SearchRegion(x0, y0, x1, y1, 1.0 / q)
+        win = work_image(gray, region).astype(np.float32)
+        n = max(5, int(round(side_px / q)))
+        if n + 2 >= min(win.shape):
+            return x, y
+        res = cv2.matchTemplate(win, self._radial_template(n), cv2.TM_CCOEFF_NORMED)
+        _, _, _, (px, py) = cv2.minMaxLoc(res)
+        fx, fy = _subpixel_peak(res, px, py)
+        (ix, iy), = region.points_to_image(np.array([[fx + (n - 1) / 2.0, fy + (n - 1) / 2.0]]))
+        return float(ix), float(iy)
+
+    def _polish(self, gray: np.ndarray, cand: tuple) -> tuple:
+        """A ranked candidate moved to the best polar NCC nearby.
+
+        The radial NCC's size is coarse (steps of global_scale_step, and a ring-shaped pad
+        matches at several sizes, off-centre), and the polar NCC of a small pad drops with a
+        pixel of centre error: at sizes 0.75-1.3x, the radial peak is found again close by
+        and scored by the polar NCC; the best is moved on a half-pixel grid.
+        """
+        ncc, score, x, y, side_px, angle, cell_px = cand
+        cur = (ncc, angle, x, y, side_px)
+        for f in (0.75, 0.87, 1.0, 1.15, 1.3):
+            tx, ty = self._recentre(gray, x, y, side_px * f)
+            a, n = self.polar.rotation(gray, (tx, ty), side_px * f)
+            if n > cur[0]:
+                cur = (n, a, tx, ty, side_px * f)
+        _, _, cx, cy, cs = cur
+        for dx, dy in ((-0.5, 0.0), (0.5, 0.0), (0.0, -0.5), (0.0, 0.5)):
+            a, n = self.polar.rotation(gray, (cx + dx, cy + dy), cs)
+            if n > cur[0]:
+                cur = (n, a, cx + dx, cy + dy, cs)
+        ncc, angle, x, y, side_px = cur
+        return (ncc, score, x, y, side_px, angle, cell_px)
+
+    def candidates(self, gray: np.ndarray, region: SearchRegion | None,
+                   sizes_px: tuple[float, float] | None = None
+                   ) -> list[tuple[float, float, float, float, float]]:
+        """Candidates (polar NCC, x, y, side, angle) [px, rad], best first, at distinct places.
+
+        At most ``global_candidates`` of them.
+
+        Args:
+            gray: the frame.
+            region: the part searched (None: all of it).
+            sizes_px: (smallest, largest) pad side searched [image px], None for all.
+        """
+        h, w = gray.shape
+        base = region or SearchRegion.full(w, h)
+        k = min(1.0, self.params.global_frame_width_px / (base.x1_px - base.x0_px))
+        base = SearchRegion(base.x0_px, base.y0_px, base.x1_px, base.y1_px, k)
+        frames = [work_image(gray, base).astype(np.float32)]
+        while min(frames[-1].shape) >= 48:
+            frames.append(cv2.resize(frames[-1], None, fx=0.5, fy=0.5,
+                                     interpolation=cv2.INTER_AREA))
+        lo_px = self.params.global_min_pad_px
+        hi_px = min(frames[0].shape) * 1.0
+        if sizes_px is not None:
+            lo_px = max(lo_px, sizes_px[0] * k)
+            hi_px = min(hi_px, sizes_px[1] * k)
+        peaks: list[tuple[float, float, float, float]] = []
+        side = lo_px
+        while side <= hi_px:
+            level = 0
+            while side / 2 ** level > self.MAX_TEMPLATE_PX and level + 1 < len(frames):
+                level += 1
+            f = frames[level]
+            n = max(5, int(round(side / 2 ** level)))
+            if n < min(f.shape):
+                tpl = self._radial_template(n)
+                res = cv2.matchTemplate(f, tpl, cv2.TM_CCOEFF_NORMED)
+                _, score, _, (px, py) = cv2.minMaxLoc(res)
+                fx, fy = _subpixel_peak(res, px, py)
+                # peak centre at level px -> work (level 0) px -> image px
+                cx = (fx + (n - 1) / 2.0 + 0.5) * 2 ** level - 0.5
+                cy = (fy + (n - 1) / 2.0 + 0.5) * 2 ** level - 0.5
+                (ix, iy), = base.points_to_image(np.array([[cx, cy]]))
+                peaks.append((float(score), float(ix), float(iy), n * 2 ** level / k,
+                              2 ** level / k))
+            side *= self.params.global_scale_step
+        # Rank the per-size peaks by the polar NCC at their best rotation (the radial NCC alone
+        # is weak for pads whose rotation average is nearly flat), keep distinct places.
+        ranked = []
+        for score, x, y, side_px, cell_px in peaks:
+            angle, ncc = self.polar.rotation(gray, (x, y), side_px)
+            ranked.append((ncc, score, x, y, side_px, angle, cell_px))
+        ranked.sort(reverse=True)
+        # The polar NCC of a small pad is sensitive to a pixel of centre error: polish the
+        # best few on a half-cell grid of centres, then on sizes +-10 %.
+        for i in range(min(len(ranked), 2 * self.params.global_candidates)):
+            ranked[i] = self._polish(gray, ranked[i])
+        ranked.sort(reverse=True)
+        kept: list[tuple[float, float, float, float, float]] = []
+        for ncc, _, x, y, side_px, angle, _ in ranked:
+            # distinct: another place, or the same place at a clearly different size
+            if all(math.hypot(x - q[1], y - q[2]) > 0.3 * min(side_px, q[3])
+                   or max(side_px / q[3], q[3] / side_px) > 1.15 for q in kept):
+                kept.append((ncc, x, y, side_px, angle))
+            if len(kept) == self.params.global_candidates:
+                break
+        return kept
+
+    def search(self, gray: np.ndarray, region: SearchRegion | None,
+               sizes_px: tuple[float, float] | None = None, name: str = "global") -> Detection:
+        """Candidates in ``region``, each verified by rotation search and ECC; the best."""
+        best = Detection(False, "global: no candidate", backend=name,
+                         search_region_px=_region_tuple(region))
+        for _, x, y, side, angle in self.candidates(gray, region, sizes_px):
+            H0 = _similarity(self.template_size_px, (x, y), side, angle)  # noqa: N806
+            det = self.direct.refine(gray, H0, name, self.params.global_min_correlation,
+                                     acquiring=True)
+            det.search_region_px = _region_tuple(region)
+            if det.valid and (not best.valid or (det.score or 0) > (best.score or 0)):
+                best = det
+            elif not best.valid and det.score is not None:
+                best = det
+        return best
+
+    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+        """Search around the prior (sizes 0.6-1.6x the prior's) if given, else the frame."""
+        gray = to_gray(image)
+        if prior is not None:
+            side = math.sqrt(max(prior.width_px * prior.height_px, 1.0))
+            region = SearchRegion.around(prior_corners(prior), gray.shape[1], gray.shape[0],
+                                         self.params.roi_margin_frac, self.params.roi_min_side_px,
+                                         1e9)
+            if region is not None:
+                return self.search(gray, region, (0.6 * side, 1.6 * side), self.name)
+        return self.search(gray, None, None, self.name)
+
+
+class FiducialBackend:
+    """ArUco / AprilTag markers (``cv2.aruco``): the homography from the markers' corners.
+
+    The markers are found once in the template (their ids, corners in template px); in a
+    frame, every detected marker with a known id gives four correspondences, and the
+    homography is fitted to all of them (least squares for one marker, RANSAC for several).
+
+    Args:
+        template_image: the pad, uint8 gray or BGR, with at least one marker of the
+            dictionary (and, if ``fiducial_ids`` is set, of those ids).
+        params: backend parameters.
+
+    Raises:
+        ValueError: for an unknown dictionary or a template without usable markers.
+    """
+
+    name = "fiducial"
+    TEMPLATE_MARGIN_PX = 16  # white margin around the template so markers at its edge are found
+    RANSAC_REPROJ_PX = 3.0
+
+    def __init__(self, template_image: np.ndarray, params: BackendParams | None = None) -> None:
+        self.params = params or BackendParams()
+        gray = to_gray(template_image)
+        self.template_size_px = (int(gray.shape[1]), int(gray.shape[0]))
+        dict_id = getattr(cv2.aruco, self.params.fiducial_dictionary, None)
+        if not self.params.fiducial_dictionary.startswith("DICT_") or dict_id is None:
+            raise ValueError(f"unknown fiducial dictionary {self.params.fiducial_dictionary!r} "
+                             "(a cv2.aruco name such as DICT_APRILTAG_36h11 or DICT_4X4_50)")
+        aruco_params = cv2.aruco.DetectorParameters()
+        aruco_params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        self._aruco = cv2.aruco.ArucoDetector(
+            cv2.aruco.getPredefinedDictionary(dict_id), aruco_params)
+        # Markers are looked for at several template scales: the detector's adaptive threshold
+        # windows (<= 23 px) miss a marker whose modules are much bigger than that.
+        m = self.TEMPLATE_MARGIN_PX
+        found: dict[int, list[np.ndarray]] = {}
+        k = 1.0
+        while k * min(gray.shape) >= 64:
+            level = gray if k == 1.0 else cv2.resize(gray, None, fx=k, fy=k,
+                                                     interpolation=cv2.INTER_AREA)
+            padded = cv2.copyMakeBorder(level, m, m, m, m, cv2.BORDER_CONSTANT, value=255)
+            corners, ids, _ = self._aruco.detectMarkers(padded)
+            per_level: dict[int, list[np.ndarray]] = {}
+            for marker_id, c in zip([] if ids is None else ids.ravel(), corners, strict=True):
+                # back to full-template px (pixel centres)
+                per_level.setdefault(int(marker_id), []).append(
+                    (c.reshape(4, 2).astype(np.float64) - m + 0.5) / k - 0.5)
+            for marker_id, cs in per_level.items():
+                found.setdefault(marker_id, cs)  # the finest level that saw it
+            k *= 0.5
+        wanted = set(self.params.fiducial_ids) or set(found)
+        # markers that appear once (a repeated id is ambiguous)
+        self.markers: dict[int, np.ndarray] = {
+            i: cs[0] for i, cs in found.items() if i in wanted and len(cs) == 1}
+        if not self.markers:
+            which = (f"ids {sorted(self.params.fiducial_ids)}" if self.params.fiducial_ids
+                     else "any id")
+            raise ValueError(f"the pad template has no {self.params.fiducial_dictionary} marker "
+                             f"of {which} (found {sorted(found) or 'none'})")
+        self.marker_side_px = {i: float(np.sqrt(_quad_area(c))) for i, c in self.markers.items()}
+        self.direct = DirectBackend(gray, self.params) if self.params.fiducial_refine else None
+
+    def reset(self) -> None:
+        """Nothing to forget (markers are found per frame)."""
+
+    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+        """Find the markers, in the region around the prior if given, else the whole frame."""
+        gray = to_gray(image)
+        region = None
+        if prior is not None:
+            region = SearchRegion.around(prior_corners(prior), gray.shape[1], gray.shape[0],
+                                         self.params.roi_margin_frac, self.params.roi_min_side_px,
+                                         1e9)
+        det = self.search(gray, region)
+        if not det.valid and region is not None:
+            det = self.search(gray, None)
+        return det
+
+    def search(self, gray: np.ndarray, region: SearchRegion | None,
+               name: str = "fiducial") -> Detection:
+        """Markers in ``region`` (None: the whole frame) -> homography -> detection."""
+        corners, ids, _ = self._aruco.detectMarkers(work_image(gray, region))
+        tpl_pts, img_pts = [], []
+        for marker_id, c in zip([] if ids is None else ids.ravel(), corners, strict=True):
+            known = self.markers.get(int(marker_id))
+            if known is not None:
+                tpl_pts.append(known)
+                pts = c.reshape(4, 2)
+                img_pts.append(pts if region is None else region.points_to_image(pts))
+        n = len(tpl_pts)
+        if n == 0:
+            return Detection(False, "no known marker", backend=name,
+                             search_region_px=_region_tuple(region))
+        src = np.concatenate(tpl_pts).astype(np.float32)
+        dst = np.concatenate(img_pts).astype(np.float32)
+        if n == 1:
+            H, mask = cv2.findHomography(src, dst, 0)  # noqa: N806
+        else:
+            H, mask = cv2.findHomography(src, dst, cv2.RANSAC, self.RANSAC_REPROJ_PX)  # noqa: N806
+        if H is None:
+            return Detection(False, f"homography: none from {n} markers", matches=4 * n,
+                             backend=name, search_region_px=_region_tuple(region))
+        det = detection_from_homography(H, self.template_size_px, gray.shape[1], gray.shape[0],
+                                        self.params, name, matches=4 * n,
+                                        inliers=int(np.count_nonzero(mask)))
+        det.search_region_px = _region_tuple(region)
+        if det.valid and self.direct is not None:
+            refined = self.direct.refine(gray, H, name + "+direct",
+                                         self.params.direct_min_correlation)
+            if refined.valid:
+                refined.matches, refined.inliers = det.matches, det.inliers
+                refined.search_region_px = det.search_region_px
+                return refined
+        return det
+
+
+class AutoBackend:
+    """Acquire globally, track with ECC around the prediction, fall back after a miss.
+
+    Per frame:
+
+    1. With a homography from the previous frame: ECC from it, moved by the tracker's
+       prediction (the prior) when there is one, in a region around it, downscaled so the pad
+       spans at most ``track_pad_px``. Done if valid.
+    2. Otherwise (first frame, or a miss): acquisition in the region around the prior (or the
+       last pose), then, if that fails too, in the full frame: markers first when the template
+       has any (then refined by ECC), else the global search (rotation-invariant NCC, polar
+       rotation, ECC).
+
+    Args:
+        template_image: the pad, uint8 gray or BGR.
+        params: backend parameters.
+    """
+
+    name = "auto"
+
+    def __init__(self, template_image: np.ndarray, params: BackendParams | None = None) -> None:
+        self.params = params or BackendParams()
+        gray = to_gray(template_image)
+        self.template_size_px = (int(gray.shape[1]), int(gray.shape[0]))
+        self.global_search = GlobalBackend(gray, self.params)
+        self.direct = self.global_search.direct
+        try:
+            self.fiducial: FiducialBackend | None = FiducialBackend(gray, self.params)
+        except ValueError:
+            self.fiducial = None  # no markers in this pad: global acquisition only
+        self._last_H: np.ndarray | None = None  # noqa: N815
+
+    def reset(self) -> None:
+        """Forget the last homography: the next frame is a full acquisition."""
+        self._last_H = None
+
+    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+        """Track from the last homography, else acquire (see the class docstring)."""
+        gray = to_gray(image)
+        det: Detection | None = None
+        last = self._last_H
+        if last is not None:
+            H0 = last if prior is None else moved_by_prior(last, self.template_size_px, prior)  # noqa: N806
+            det = self.direct.refine(gray, H0, "auto/direct", self.params.direct_min_correlation)
+        if det is None or not det.valid:
+            region, side = self._acquisition_region(gray, prior, last)
+            det = self._acquire(gray, region, side)
+            if not det.valid and region is not None:
+                det = self._acquire(gray, None, None)  # fall back to the full frame
+        self._last_H = det.homography if det.valid else None
+        return det
+
+    def _acquisition_region(self, gray: np.ndarray, prior: Prior | None,
+                            last: np.ndarray | None) -> tuple[SearchRegion | None, float | None]:
+        """The region around the prior (else the last pose) and the pad side there [px]."""
+        if prior is not None:
+            corners = prior_corners(prior)
+        elif last is not None:
+            corners = project(last, template_points(*self.template_size_px))[:4]
+        else:
+            return None, None
+        region = SearchRegion.around(corners, gray.shape[1], gray.shape[0],
+                                     self.params.roi_margin_frac, self.params.roi_min_side_px,
+                                     1e9)
+        return region, math.sqrt(max(_quad_area(corners), 1.0))
+
+    def _acquire(self, gray: np.ndarray, region: SearchRegion | None,
+                 side_px: float | None) -> Detection:
+        if self.fiducial is not None:
+            det = self.fiducial.search(gray, region, "auto/fiducial")
+            if det.valid:
+                return det
+        sizes = None if side_px is None else (0.6 * side_px, 1.6 * side_px)
+        return self.global_search.search(gray, region, sizes, "auto/global")
+
+
+def make_backend(name: str, template_image: np.ndarray,
+                 params: BackendParams | None = None) -> Backend:
+    """Build the backend called ``name`` for this template.
+
+    Raises:
+        ValueError: for an unknown name, bad parameters, or a template the backend cannot use
+            (no features, no marker of the configured dictionary / ids).
+    """
+    builders = {"feature": FeatureBackend, "direct": DirectBackend, "global": GlobalBackend,
+                "fiducial": FiducialBackend, "auto": AutoBackend}
+    if name not in builders:
+        raise ValueError(f"unknown detector backend {name!r}; expected one of {BACKEND_NAMES}")
+    return builders[name](template_image, params)

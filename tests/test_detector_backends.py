@@ -1,0 +1,283 @@
+"""Detector backends on frames rendered by the sim's camera, against the renderer's ground truth.
+
+Truth is ``pad_corners_px`` (the projection of the pad's known corners through the sim camera,
+services/sim/camera_model.py), never the detector's own geometry code. The renderer draws the
+pad's minified texture levels (cv2.pyrDown mipmaps) up to ~0.4 px shifted along the pad's axes
+(measured: mean corner offset +0.4 px along the template x and y at 3.5 and 8 m, ~0.25 px at
+1 m), so the tolerances below include that.
+
+Measured on these poses (3 pads x 3 heights x 2 yaws): ECC-based backends (direct, global, auto)
+max corner error 0.9 px (1.4 px on the paper pad); fiducial 2.0 px (the big marker's corners
+extrapolated to the pad's); feature (SIFT) 1.6 px on the default pad.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from services.assets import DEFAULT_PAD_PATH, load_pad
+from services.detector.backends import (
+    BACKEND_NAMES,
+    BackendParams,
+    Prior,
+    make_backend,
+    prior_from_state,
+)
+from services.detector.geometry import observation_from_corners
+from services.sim.camera_model import Renderer, pad_corners_px
+from services.sim.padgen import make_fiducial_pad, make_paper_pad
+from tests.conftest import REPO
+
+PADS = {
+    "default": DEFAULT_PAD_PATH,
+    "paper": DEFAULT_PAD_PATH.with_name("pad_paper.png"),
+    "fiducial": DEFAULT_PAD_PATH.with_name("pad_fiducial.png"),
+}
+# Quarter turns under which the pad looks the same (the paper pad's H is half-turn symmetric).
+SYMMETRIC_TURNS = {"default": (0,), "paper": (0, 2), "fiducial": (0,)}
+CORNER_TOL_PX = {"direct": 1.2, "global": 1.2, "auto": 1.2, "fiducial": 2.5, "feature": 2.5}
+PAPER_EXTRA_TOL_PX = 0.6  # the low-texture pad aligns slightly less precisely
+POSES = [(1.5, 0.3), (3.5, 2.2), (6.0, 4.4)]  # (height [m], pad yaw [rad])
+PAD_SIZE_M = 1.0
+
+
+@pytest.fixture(scope="module")
+def pads() -> dict[str, np.ndarray]:
+    return {kind: load_pad(path) for kind, path in PADS.items()}
+
+
+@pytest.fixture(scope="module")
+def renderers(pads) -> dict[str, Renderer]:
+    return {kind: Renderer(pad, PAD_SIZE_M, ground_seed=7) for kind, pad in pads.items()}
+
+
+def shot(renderer: Renderer, height_m: float, pad_yaw_rad: float,
+         pad_ne_m: tuple[float, float] = (0.0, 0.0), vehicle_yaw_rad: float = 0.4
+         ) -> tuple[np.ndarray, np.ndarray | None]:
+    """A rendered frame (a copy) and the renderer's ground-truth pad corners TL, TR, BR, BL."""
+    vehicle = np.array([0.0, 0.0, -height_m])
+    pad = np.array([pad_ne_m[0], pad_ne_m[1], 0.0])
+    image = renderer.render(vehicle, vehicle_yaw_rad, pad, pad_yaw_rad).copy()
+    truth = pad_corners_px(vehicle, vehicle_yaw_rad, pad, pad_yaw_rad, renderer.pad_size_m,
+                           renderer.mounting, renderer.intrinsics)
+    return image, truth
+
+
+def corner_error(corners: np.ndarray, truth: np.ndarray, turns: tuple[int, ...]
+                 ) -> tuple[float, int]:
+    """Largest corner distance [px] at the best allowed quarter turn of the corner order."""
+    errs = {k: float(np.hypot(*(np.roll(corners, k, axis=0) - truth).T).max()) for k in range(4)}
+    best = min(errs, key=errs.__getitem__)
+    return (errs[best] if best in turns else math.inf), best
+
+
+def truth_prior(truth: np.ndarray, shift_frac: float = 0.05, grow: float = 1.08,
+                turn_rad: float = 0.05) -> Prior:
+    """A tracker-like prediction near the truth: shifted, grown, turned."""
+    centroid, w, h, theta = observation_from_corners(truth)
+    return Prior((centroid[0] + shift_frac * w, centroid[1] - shift_frac * w), w * grow, h * grow,
+                 theta + turn_rad)
+
+
+@pytest.mark.parametrize("kind", list(PADS))
+@pytest.mark.parametrize("name", ["direct", "global", "auto", "fiducial", "feature"])
+def test_backend_finds_the_rendered_pad(pads, renderers, kind, name):
+    if name == "fiducial" and kind != "fiducial":
+        pytest.skip("the fiducial backend needs a pad with markers (see test_make_backend_errors)")
+    if name == "feature" and kind == "paper":
+        pytest.skip("SIFT finds too few keypoints on the paper pad (test_paper_pad_is_low_texture)")
+    backend = make_backend(name, pads[kind])
+    tol_px = CORNER_TOL_PX[name] + (PAPER_EXTRA_TOL_PX if kind == "paper" else 0.0)
+    for height_m, yaw_rad in POSES:
+        if name == "feature" and kind == "fiducial" and height_m > 4.0:
+            continue  # measured: SIFT fits a sheared (rejected) quad to the 34 px fiducial pad
+        image, truth = shot(renderers[kind], height_m, yaw_rad, (0.08 * height_m, -0.05 * height_m))
+        backend.reset()
+        # direct needs a start (it does not acquire); the others search the whole frame
+        det = backend.detect(image, truth_prior(truth) if name == "direct" else None)
+        assert det.valid, f"{name} on {kind} at {height_m} m: {det.reason}"
+        err_px, _ = corner_error(det.corners_px, truth, SYMMETRIC_TURNS[kind])
+        assert err_px <= tol_px, f"{name} on {kind} at {height_m} m: corners off by {err_px:.2f} px"
+        centroid, w_px, h_px, _ = observation_from_corners(truth)
+        assert np.hypot(*(det.centroid_px - centroid)) <= tol_px
+        assert abs(det.width_px - w_px) <= tol_px and abs(det.height_px - h_px) <= tol_px
+
+
+@pytest.mark.parametrize("name", ["global", "auto"])
+def test_global_recovers_the_right_quarter_turn(pads, renderers, name):
+    # The default pad is not symmetric: each of four orientations 90 deg apart (same folded
+    # theta) must come back with the template's TL at the true TL.
+    backend = make_backend(name, pads["default"])
+    for quarter in range(4):
+        image, truth = shot(renderers["default"], 4.0, 0.5 + quarter * math.pi / 2, (0.3, 0.2))
+        backend.reset()
+        det = backend.detect(image)
+        assert det.valid, det.reason
+        err_px, turn = corner_error(det.corners_px, truth, (0, 1, 2, 3))
+        assert turn == 0 and err_px <= CORNER_TOL_PX[name], (quarter, turn, err_px)
+
+
+def pad_free_frames(pad: np.ndarray, n: int) -> list[np.ndarray]:
+    """Frames of the sim's ground without the pad (it is placed far outside the view)."""
+    renderer = Renderer(pad, PAD_SIZE_M, ground_seed=11)
+    far_pad = np.array([500.0, 500.0, 0.0])
+    return [renderer.render(np.array([3.0 * i, -2.0 * i, -(1.0 + 1.5 * i)]), 0.7 * i, far_pad,
+                            0.0).copy() for i in range(n)]
+
+
+@pytest.mark.parametrize("kind", list(PADS))
+def test_pad_free_frames_are_invalid(pads, kind):
+    frames = pad_free_frames(pads[kind], 5)
+    params = BackendParams()
+    for name in BACKEND_NAMES:
+        if name == "fiducial" and kind != "fiducial":
+            continue
+        backend = make_backend(name, pads[kind], params)
+        for image in frames:
+            backend.reset()
+            prior = Prior((320.0, 240.0), 80.0, 80.0, 0.1)  # a prediction where there is no pad
+            det = backend.detect(image, prior if name == "direct" else None)
+            assert not det.valid, f"{name} made up a pad: {det}"
+            assert det.reason and det.centroid_px is None and det.homography is None
+            # rejected by a check, its score below the threshold it was compared with
+            if "polar NCC" in det.reason:
+                assert det.score < params.global_min_score_tiny
+            elif "ECC correlation" in det.reason:
+                assert det.score < params.global_min_correlation
+
+
+def test_auto_tracks_in_a_region_and_falls_back_to_the_full_frame(pads, renderers):
+    auto = make_backend("auto", pads["default"])
+    image, truth = shot(renderers["default"], 3.0, 1.0, (0.2, 0.1))
+    first = auto.detect(image)
+    assert first.valid and first.search_region_px is None  # acquisition: the full frame
+    # Next frame, pad moved a little, the tracker's prediction given: tracked in a region.
+    image, truth = shot(renderers["default"], 3.0, 1.02, (0.22, 0.1))
+    tracked = auto.detect(image, truth_prior(truth, 0.02, 1.02, 0.01))
+    assert tracked.valid and tracked.backend == "auto/direct"
+    x0, y0, x1, y1 = tracked.search_region_px
+    assert (x1 - x0) * (y1 - y0) < 0.5 * 640 * 480
+    assert np.all((truth >= (x0, y0)) & (truth <= (x1, y1)))
+    assert corner_error(tracked.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"]
+    # The pad jumps far from the prediction: the region misses, the full frame finds it.
+    image, truth = shot(renderers["default"], 3.0, 1.02, (-1.2, -1.0))
+    jumped = auto.detect(image, truth_prior(shot(renderers["default"], 3.0, 1.02, (0.22, 0.1))[1]))
+    assert jumped.valid, jumped.reason
+    assert jumped.search_region_px is None and jumped.backend == "auto/global"
+    assert corner_error(jumped.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"]
+    # A miss, then the pad again without a prior: full-frame acquisition.
+    assert not auto.detect(pad_free_frames(pads["default"], 1)[0]).valid
+    image, truth = shot(renderers["default"], 5.0, 2.0, (0.5, -0.4))
+    again = auto.detect(image)
+    assert again.valid and again.search_region_px is None
+    assert corner_error(again.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"]
+
+
+def test_auto_uses_markers_on_a_fiducial_pad(pads, renderers):
+    auto = make_backend("auto", pads["fiducial"])
+    image, truth = shot(renderers["fiducial"], 2.5, 0.7, (0.3, 0.3))
+    det = auto.detect(image)
+    assert det.valid and det.backend.startswith("auto/fiducial") and det.matches >= 4
+    assert corner_error(det.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"]
+
+
+def test_feature_backend_searches_around_the_prior(pads, renderers):
+    feature = make_backend("feature", pads["default"])
+    image, truth = shot(renderers["default"], 2.0, 0.6, (0.3, -0.2))
+    det = feature.detect(image, truth_prior(truth))
+    assert det.valid, det.reason
+    x0, y0, x1, y1 = det.search_region_px
+    assert (x1 - x0) * (y1 - y0) < 0.6 * 640 * 480
+    assert corner_error(det.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["feature"]
+
+
+@pytest.mark.parametrize("norm", ["l1", "l2"])
+def test_feature_backend_l1_and_l2(pads, renderers, norm):
+    params = BackendParams(feature=BackendParams().feature.__class__(norm=norm))
+    feature = make_backend("feature", pads["default"], params)
+    image, truth = shot(renderers["default"], 3.5, 2.2)
+    det = feature.detect(image)
+    assert det.valid, det.reason
+    assert corner_error(det.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["feature"]
+
+
+def test_make_backend_errors(pads):
+    with pytest.raises(ValueError, match="unknown detector backend 'sonar'.*auto"):
+        make_backend("sonar", pads["default"])
+    with pytest.raises(ValueError, match="no DICT_APRILTAG_36h11 marker of any id"):
+        make_backend("fiducial", pads["default"])
+    with pytest.raises(ValueError, match=r"of ids \[99\] \(found \[0, 1, 2, 3, 4\]\)"):
+        make_backend("fiducial", pads["fiducial"], BackendParams(fiducial_ids=(99,)))
+    with pytest.raises(ValueError, match="unknown fiducial dictionary 'DICT_NOPE'"):
+        make_backend("fiducial", pads["fiducial"], BackendParams(fiducial_dictionary="DICT_NOPE"))
+    only_big = make_backend("fiducial", pads["fiducial"], BackendParams(fiducial_ids=(0,)))
+    assert sorted(only_big.markers) == [0]
+
+
+def test_prior_from_state_moves_the_state_ahead():
+    # x = [x_c, y_c, O_w, O_h, theta, rates]; 0.1 s at (10, -20, 5, 5, 1) per s:
+    # centre (101, 48), size 60.5 x 60.5, theta 0.7 + 0.1 = 0.8 rad folded by pi/2 -> 0.8 - pi/2.
+    prior = prior_from_state([100.0, 50.0, 60.0, 60.0, 0.7, 10.0, -20.0, 5.0, 5.0, 1.0], 0.1)
+    assert prior.centroid_px == pytest.approx((101.0, 48.0))
+    assert (prior.width_px, prior.height_px) == pytest.approx((60.5, 60.5))
+    assert prior.theta_rad == pytest.approx(0.8 - math.pi / 2)
+    assert prior.homography is None
+
+
+def test_paper_pad_is_low_texture_and_matches_the_committed_asset(pads):
+    paper = make_paper_pad()
+    np.testing.assert_array_equal(paper, make_paper_pad())
+    assert np.mean(np.abs(paper.astype(int) - pads["paper"].astype(int))) < 1.0
+    gray = cv2.cvtColor(paper, cv2.COLOR_BGR2GRAY)
+    # Two colours (background, white figure) and their anti-aliased edges, nothing else.
+    background = np.abs(gray.astype(int) - int(gray[5, 5])) <= 2
+    figure = gray >= 235
+    assert np.mean(background | figure) > 0.97 and 0.1 < np.mean(figure) < 0.4
+    # The background is barely darker than the sim's ground (mean grey ~102: BGR 70/105/110).
+    ground_grey = 0.114 * 70 + 0.587 * 105 + 0.299 * 110
+    assert 5 <= ground_grey - gray[5, 5] <= 20
+    # Few keypoints: SIFT (at the detector's contrast threshold) finds a small fraction of the
+    # default pad's.
+    sift = cv2.SIFT_create(contrastThreshold=0.08)
+    n_paper = len(sift.detect(gray, None))
+    n_default = len(sift.detect(cv2.cvtColor(pads["default"], cv2.COLOR_BGR2GRAY), None))
+    assert n_paper < 0.2 * n_default, (n_paper, n_default)
+
+
+def test_fiducial_pad_has_the_markers_it_is_drawn_with(pads):
+    fid = make_fiducial_pad()
+    assert np.mean(np.abs(fid.astype(int) - pads["fiducial"].astype(int))) < 1.0
+    backend = make_backend("fiducial", fid)
+    assert sorted(backend.markers) == [0, 1, 2, 3, 4]
+    # the big marker is drawn at canvas (96, 96) with side 320: its TL corner is there
+    np.testing.assert_allclose(backend.markers[0][0], (95.5, 95.5), atol=0.5)
+    assert backend.marker_side_px[0] == pytest.approx(320.0, abs=1.0)
+
+
+def test_backends_core_has_no_io():
+    code = ("import sys, services.detector.backends; print(','.join(sorted(m for m in "
+            "sys.modules if m.split('.')[0] in ('zenoh', 'pydantic_settings') "
+            "or m.startswith('services.runtime'))))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                         text=True, check=True, timeout=60)
+    assert out.stdout.strip() == ""
+
+
+def test_polar_resampling_is_defined_past_the_image_edge() -> None:
+    """A disc reaching past the image corner: the samples outside are 0, and the same call gives
+    the same result (OpenCV leaves them as stale memory without WARP_FILL_OUTLIERS)."""
+    from services.detector.backends import PolarMatcher
+
+    gray = np.full((480, 640), 200, np.uint8)
+    matcher = PolarMatcher([np.full((64, 64), 100, np.uint8)])
+    first = matcher._polar(gray, (10.5, 20.5), 60.0)
+    for _ in range(10):
+        np.testing.assert_array_equal(matcher._polar(gray, (10.5, 20.5), 60.0), first)
+    # angle 180 deg (row 180) points along -x: from r = 11 px on it is outside the image
+    assert first[180, 0] == 200.0 and first[180, -1] == 0.0

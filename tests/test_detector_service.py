@@ -1,0 +1,93 @@
+"""The detector shell: backend chosen by settings, the tracker state as its prior, errors."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from schemas import CameraIntrinsics, Frame, Header, Observation, TrackState, TrackStatus, keys
+from services.assets import DEFAULT_PAD_PATH, load_pad
+from services.detector.__main__ import prior_for
+from services.sim.camera_model import Renderer, pad_corners_px
+from tests.conftest import REPO, put
+
+PAPER_PAD = DEFAULT_PAD_PATH.with_name("pad_paper.png")
+W, H = 640, 480
+
+
+def state(stamp_ns: int, status: TrackStatus = TrackStatus.TRACKING, x=None) -> TrackState:
+    x = x or [300.0, 200.0, 50.0, 50.0, 0.2, 100.0, -50.0, 10.0, 10.0, 0.5]
+    return TrackState(header=Header(vehicle="test1", stamp_ns=stamp_ns), status=status, x=x,
+                      covariance=[0.0] * 100, image_width_px=W, image_height_px=H)
+
+
+def frame_at(stamp_ns: int, image: np.ndarray) -> Frame:
+    return Frame.from_image(Header(vehicle="test1", stamp_ns=stamp_ns), image,
+                            CameraIntrinsics.from_hfov(W, H, 2.0))
+
+
+def test_prior_for_uses_only_fresh_tracking_states() -> None:
+    frame = frame_at(1_100_000_000, np.zeros((H, W, 3), np.uint8))
+    prior = prior_for(state(1_000_000_000), frame, max_age_s=0.5)
+    # 0.1 s ahead at the rates: (300 + 10, 200 - 5), size 51, theta 0.25
+    assert prior is not None
+    assert prior.centroid_px == pytest.approx((310.0, 195.0))
+    assert (prior.width_px, prior.height_px) == pytest.approx((51.0, 51.0))
+    assert prior.theta_rad == pytest.approx(0.25)
+    assert prior_for(None, frame, 0.5) is None
+    assert prior_for(state(1_000_000_000, TrackStatus.COASTING), frame, 0.5) is None
+    assert prior_for(state(1_000_000_000, TrackStatus.LOST), frame, 0.5) is None
+    assert prior_for(state(100_000_000), frame, 0.5) is None  # 1 s old
+
+
+def test_auto_backend_service_finds_the_paper_pad_with_a_prior(services, peer, router,
+                                                               recorders) -> None:
+    observations = recorders.record(keys.OBSERVATION, Observation)
+    detector = services("detector", PADLAND_DETECTOR_BACKEND="auto",
+                        PADLAND_DETECTOR_TEMPLATE_PATH=str(PAPER_PAD))
+    renderer = Renderer(load_pad(PAPER_PAD), 1.0, ground_seed=3)
+    vehicle, pad = np.array([0.0, 0.0, -3.5]), np.array([0.3, -0.2, 0.0])
+    t0_ns = time.time_ns()  # the detector runs on the wall clock: stamps near now
+    for k in range(1, 4):
+        yaw = 0.5 + 0.02 * k
+        image = renderer.render(vehicle, 0.1, pad, yaw)
+        truth = pad_corners_px(vehicle, 0.1, pad, yaw, 1.0, renderer.mounting,
+                               renderer.intrinsics)
+        centre = truth.mean(axis=0)
+        stamp_ns = t0_ns + k * 50_000_000
+        # the tracker's state for the previous frame, then the frame
+        put(peer, router.vehicle, keys.TRACK_STATE, state(
+            stamp_ns - 50_000_000, x=[float(centre[0]), float(centre[1]), 58.0, 58.0, 0.0,
+                                      0.0, 0.0, 0.0, 0.0, 0.0]))
+        put(peer, router.vehicle, keys.FRAME, frame_at(stamp_ns, image))
+        obs = observations.wait_for(lambda m, k=k: m[k - 1] if len(m) >= k else None)
+        assert obs.valid, obs.reason
+        assert obs.detector == "auto" and obs.header.stamp_ns == stamp_ns
+        assert math.dist(obs.centroid_px, centre) < 1.5
+        corners = np.array(obs.corners_px)
+        err_px = min(np.abs(np.roll(corners, r, axis=0) - truth).max() for r in (0, 2))
+        assert err_px < 1.5
+    code, out = detector.stop()
+    assert code == 0, out
+
+
+def test_fiducial_backend_on_a_pad_without_markers_exits_2(router) -> None:
+    proc = subprocess.run([sys.executable, "-m", "services.detector"], cwd=REPO, text=True,
+                          env=router.env(PADLAND_DETECTOR_BACKEND="fiducial"),
+                          capture_output=True, timeout=60)
+    assert proc.returncode == 2
+    assert "no DICT_APRILTAG_36h11 marker" in proc.stderr + proc.stdout
+    assert "Traceback" not in proc.stderr + proc.stdout
+
+
+def test_unknown_backend_exits_2_quoting_the_value(router) -> None:
+    proc = subprocess.run([sys.executable, "-m", "services.detector"], cwd=REPO, text=True,
+                          env=router.env(PADLAND_DETECTOR_BACKEND="sonar"),
+                          capture_output=True, timeout=60)
+    assert proc.returncode == 2
+    assert "backend" in proc.stderr and "sonar" in proc.stderr
