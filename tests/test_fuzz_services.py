@@ -45,6 +45,24 @@ def _counter(stream: tuple[str, str]) -> str:
     return f"rejected:{stream[0]}/{stream[1]}:invalid"
 
 
+def _wait_until_settled(status, count, settle_s: float = 3.0, timeout_s: float = 120.0) -> None:
+    """Wait until count() reaches PER_KEY, or has not grown for settle_s (payloads were lost).
+
+    The count comes from the reader's status, published once per status period, so "not grown"
+    spans several periods.
+    """
+    deadline = time.monotonic() + timeout_s
+    last, last_change = count(), time.monotonic()
+    while last < PER_KEY and time.monotonic() < deadline:
+        seen = len(status.messages)
+        status.wait_for(lambda m, n=seen: len(m) > n, timeout_s=timeout_s)
+        now = count()
+        if now > last:
+            last, last_change = now, time.monotonic()
+        elif time.monotonic() - last_change > settle_s:
+            return
+
+
 def test_fuzzed_inputs_are_counted_and_survived(services, router, peer, recorders) -> None:
     clock = {"PADLAND_CLOCK": "sim"}  # never ticks here: 0 ns, so the 1 s stamps are current
     statuses = {name: recorders.record(keys.status_key(router.vehicle, name), ServiceStatus)
@@ -70,9 +88,9 @@ def test_fuzzed_inputs_are_counted_and_survived(services, router, peer, recorder
         pub = peer.declare_publisher(keys.stream_key(router.vehicle, stream),
                                      congestion_control=zenoh.CongestionControl.BLOCK)
         kinds[stream] = collections.Counter()
-        sent_n = 0
         try:
-            # Subscriptions propagate asynchronously: top up until every reader counted PER_KEY.
+            # Subscriptions propagate asynchronously, so the first payloads may be lost: top up
+            # until every reader counted PER_KEY, topping up only once the count stops moving.
             for _ in range(5):
                 missing = PER_KEY - min(counted(stream, n) for n in READERS[stream])
                 if missing <= 0:
@@ -81,11 +99,8 @@ def test_fuzzed_inputs_are_counted_and_survived(services, router, peer, recorder
                     kind, payload = mutate(samples[cls], rng)
                     kinds[stream][kind] += 1
                     pub.put(payload)
-                sent_n += missing
                 for name in READERS[stream]:
-                    statuses[name].wait_for(
-                        lambda m, s=stream, n=sent_n: m and int(
-                            m[-1].detail.get(_counter(s), 0)) >= n - 50, timeout_s=120)
+                    _wait_until_settled(statuses[name], lambda s=stream, n=name: counted(s, n))
         finally:
             pub.undeclare()
         for name in READERS[stream]:
