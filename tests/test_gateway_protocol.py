@@ -214,21 +214,32 @@ def test_statustext_chunks_and_refusal_reason() -> None:
     assert texts.reason_since(0.0) == long_text  # info texts never count as reasons
 
 
-@pytest.mark.parametrize("yaw_rad,axes", [(0.0, ("right", "back")), (1.1, ("right", "back")),
-                                          (-2.4, ("forward", "right"))])
-def test_landing_target_inverts_the_sim_cameras_projection(yaw_rad: float, axes) -> None:
+@pytest.mark.parametrize("yaw_rad,roll_rad,pitch_rad,axes", [
+    (0.0, 0.0, 0.0, ("right", "back")), (1.1, 0.0, 0.0, ("right", "back")),
+    (-2.4, 0.0, 0.0, ("forward", "right")), (0.7, 0.09, -0.12, ("right", "back")),
+    (-1.9, -0.15, 0.06, ("forward", "right"))])
+@pytest.mark.parametrize("lever_arm", [(0.0, 0.0, 0.0), (0.05, -0.03, 0.08)])
+def test_landing_target_inverts_the_sim_cameras_projection(yaw_rad: float, roll_rad: float,
+                                                            pitch_rad: float, axes, lever_arm
+                                                            ) -> None:
     import numpy as np
 
+    from services.controller.tilt import Intrinsics
     from services.gateway.landing_target import landing_target, pad_in_local_ned
-    from services.sim.camera_model import Mounting, make_intrinsics, project
+    from services.sim.camera_model import Mounting, camera_pose, make_intrinsics, project
 
     vehicle = np.array([2.0, -1.0, -3.5])
     pad = np.array([[2.6, -1.4, 0.0]])  # on the ground (z = 0), 3.5 m below the camera
-    # The sim's renderer geometry is the truth: where the pad appears in its image.
-    px = project(pad, vehicle, yaw_rad, Mounting(*axes), make_intrinsics(640, 480, 2.0))[0]
-    got = pad_in_local_ned((float(px[0]), float(px[1])), (640, 480), 2.0, axes, 3.5,
-                           tuple(vehicle), yaw_rad)
+    # The sim's renderer geometry is the truth: where the pad appears in its image, seen by a
+    # camera on the body, tilted with it, and with the principal point off the centre.
+    k = make_intrinsics(640, 480, 2.0).model_copy(update={"cx_px": 331.5, "cy_px": 236.25})
+    mounting = Mounting(*axes, lever_arm_frd_m=lever_arm)
+    px = project(pad, vehicle, yaw_rad, mounting, k, roll_rad, pitch_rad)[0]
+    got = pad_in_local_ned((float(px[0]), float(px[1])),
+                           Intrinsics(k.fx_px, k.fy_px, k.cx_px, k.cy_px), axes, 3.5,
+                           tuple(vehicle), yaw_rad, roll_rad, pitch_rad, lever_arm)
     assert got[:3] == pytest.approx(tuple(pad[0]), abs=1e-6)
-    t = landing_target(12_345_000, got, 3.5)
+    t = landing_target(12_345_000, got)
     assert (t.frame, t.position_valid, t.time_usec) == (1, 1, 12_345_000)  # PX4: LOCAL_NED only
-    assert t.distance == pytest.approx(float(np.linalg.norm(pad[0] - vehicle)), rel=1e-6)
+    _, camera = camera_pose(vehicle, yaw_rad, mounting, roll_rad, pitch_rad)
+    assert t.distance == pytest.approx(float(np.linalg.norm(pad[0] - camera)), rel=1e-6)

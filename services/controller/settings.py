@@ -158,12 +158,16 @@ def camera_settings(camera: Any) -> dict[str, Any]:
 
 
 def camera_env(camera: Any) -> dict[str, str]:
-    """:func:`camera_settings` as ``PADLAND_CONTROLLER_*`` variables (those not in os.environ)."""
+    """:func:`camera_settings` as environment variables (those not in os.environ).
+
+    As ``PADLAND_CONTROLLER_*``, and as ``PADLAND_GATEWAY_*`` for its LANDING_TARGET.
+    """
     out = {}
     for name, value in camera_settings(camera).items():
-        var = f"PADLAND_CONTROLLER_{name.upper()}"
-        if var not in os.environ:
-            out[var] = json.dumps(list(value) if isinstance(value, tuple) else value)
+        for service in ("CONTROLLER", "GATEWAY"):
+            var = f"PADLAND_{service}_{name.upper()}"
+            if var not in os.environ:
+                out[var] = json.dumps(list(value) if isinstance(value, tuple) else value)
     return out
 
 

@@ -87,6 +87,12 @@ class BackendParams:
         global_min_pad_px: smallest pad side searched, in downscaled px.
         global_scale_step: ratio of consecutive template sizes.
         global_candidates: best NCC peaks verified per frame.
+        global_min_polar_ncc: a frame whose best peak's polar NCC (before polishing) is below
+            this has no candidate, and costs no polishing and no ECC. Measured before polishing
+            on the three pads: pads that were then found scored at least 0.396 (landing
+            trials, default, windy and low-light, seeds 1-3) and 0.421 (``padland eval
+            vision``, every condition); frames of the vehicle on the ground, where nothing can
+            be found, have a median of 0.33, so 65 % of them stop here.
         global_min_correlation: ECC correlation a global candidate needs.
         global_min_score: ECC correlation + polar NCC (:class:`PolarMatcher`) an acquired (or
             small, < 45 px) pad needs. Measured on sim renders of the 3 pads at 4-8.5 m, and
@@ -113,6 +119,7 @@ class BackendParams:
     global_min_pad_px: float = 10.0
     global_scale_step: float = 1.2
     global_candidates: int = 3
+    global_min_polar_ncc: float = 0.35
     global_min_correlation: float = 0.8
     global_min_score: float = 1.5
     global_min_score_tiny: float = 1.62
@@ -699,6 +706,8 @@ class GlobalBackend:
             angle, ncc = self.polar.rotation(gray, (x, y), side_px)
             ranked.append((ncc, score, x, y, side_px, angle, cell_px))
         ranked.sort(reverse=True)
+        if not ranked or ranked[0][0] < self.params.global_min_polar_ncc:
+            return []
         # The polar NCC of a small pad is sensitive to a pixel of centre error: polish the
         # best few on a half-cell grid of centres, then on sizes +-10 %.
         for i in range(min(len(ranked), 2 * self.params.global_candidates)):

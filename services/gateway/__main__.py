@@ -20,6 +20,7 @@ from pydantic import ValidationError  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from schemas import (  # noqa: E402
+    CameraIntrinsics,
     FlightMode,
     GatewayPhase,
     Setpoint,
@@ -30,6 +31,7 @@ from schemas import (  # noqa: E402
     TrackStatus,
     keys,
 )
+from services.controller.tilt import Intrinsics  # noqa: E402
 from services.gateway import px4_protocol as px4  # noqa: E402
 from services.gateway.autopilot import AutopilotView  # noqa: E402
 from services.gateway.companion_lost import CompanionWatch  # noqa: E402
@@ -346,15 +348,26 @@ def forward(bus: Bus, sent: Publisher[SetpointSent], link: mavutil.mavfile,
 def send_landing_target(bus: Bus, link: mavutil.mavfile, view: AutopilotView, mission: Mission,
                         settings: GatewaySettings, track: TrackState) -> None:
     """The tracked pad as LANDING_TARGET (local NED position, the frame's capture time)."""
-    if track.status is not TrackStatus.TRACKING or not view.heartbeat_seen or view.height_m <= 0:
+    if track.status is not TrackStatus.TRACKING or not view.heartbeat_seen:
         return
     # The frame's stamp is the sim's clock, which is PX4's (time_boot_ms): the pose at the frame.
-    position, yaw = view.pose_at(track.header.stamp_ns // 1_000_000)
-    height = view.home_z_m - position[2]
-    pad = pad_in_local_ned((track.x[0], track.x[1]), (track.image_width_px, track.image_height_px),
-                           settings.camera_hfov_rad, (settings.image_x_axis, settings.image_y_axis),
-                           height, position, yaw)
-    t = landing_target(track.header.stamp_ns // 1000, pad, height)
+    pose = view.pose_at(track.header.stamp_ns // 1_000_000)
+    # The rangefinder when it reads: PX4's z drifts with its baro (on SIH up to 1 m against the
+    # true height, while the rangefinder agreed within 5 cm), and home's z with it.
+    height = view.fresh_rangefinder_m or view.home_z_m - pose.position_ned_m[2]
+    if height <= 0:
+        return
+    k = track.intrinsics or CameraIntrinsics.from_hfov(
+        track.image_width_px, track.image_height_px, settings.camera_hfov_rad)
+    fix = pad_in_local_ned((track.x[0], track.x[1]),
+                           Intrinsics(k.fx_px, k.fy_px, k.cx_px, k.cy_px),
+                           (settings.image_x_axis, settings.image_y_axis), height,
+                           pose.position_ned_m, pose.yaw_rad,
+                           *((pose.roll_rad, pose.pitch_rad) if settings.tilt_compensation
+                             else (0.0, 0.0)), settings.camera_position_frd_m)
+    if fix is None:
+        return
+    t = landing_target(track.header.stamp_ns // 1000, fix)
     link.mav.landing_target_send(t.time_usec, 0, t.frame, t.angle_x, t.angle_y, t.distance,
                                  0.0, 0.0, t.x, t.y, t.z, [1.0, 0.0, 0.0, 0.0], t.type,
                                  t.position_valid)

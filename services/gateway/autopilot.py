@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from schemas import FlightMode, LandedState
 from services.gateway import px4_protocol as px4
@@ -21,6 +21,15 @@ MAV_SENSOR_ROTATION_PITCH_270 = 25  # DISTANCE_SENSOR.orientation of a downward 
 RANGEFINDER_TIMEOUT_MS = 500  # [ms] older readings (autopilot time) are not published
 HISTORY_LEN = 300  # LOCAL_POSITION_NED kept (10 s at PX4's 30 Hz)
 REBOOT_BACKSTEP_MS = 2000  # [ms] a LOCAL_POSITION_NED this much older than the last: reboot
+
+
+class Pose(NamedTuple):
+    """The vehicle's local NED position [m] and attitude [rad] at one autopilot time."""
+
+    position_ned_m: tuple[float, float, float]
+    yaw_rad: float
+    roll_rad: float
+    pitch_rad: float
 
 
 @dataclass
@@ -96,7 +105,8 @@ class AutopilotView:
             self.lockstep_answered = False
         self.time_boot_ms = int(msg.time_boot_ms)
         self.position_ned_m = (float(msg.x), float(msg.y), float(msg.z))
-        self.history.append((self.time_boot_ms, self.position_ned_m, self.yaw_rad))
+        self.history.append((self.time_boot_ms, self.position_ned_m, self.yaw_rad,
+                             self.roll_rad, self.pitch_rad))
         self.velocity_ned_mps = (float(msg.vx), float(msg.vy), float(msg.vz))
         return True
 
@@ -148,16 +158,16 @@ class AutopilotView:
         tc = getattr(msg, "target_component", 0) or 0
         return (ts in (0, self.own_system)) and (tc in (0, self.own_component))
 
-    def pose_at(self, time_boot_ms: int) -> tuple[tuple[float, float, float], float]:
-        """(position NED, yaw) at the autopilot time ``time_boot_ms``.
+    def pose_at(self, time_boot_ms: int) -> Pose:
+        """The pose at the autopilot time ``time_boot_ms``.
 
-        The newest LOCAL_POSITION_NED not after it (a frame's pose, not the one at its late
-        arrival); the newest of all if none is that old.
+        The newest LOCAL_POSITION_NED not after it, with the attitude received before it (a
+        frame's pose, not the one at its late arrival); the newest of all if none is that old.
         """
-        for t_ms, pos, yaw in reversed(self.history):
+        for t_ms, pos, yaw, roll, pitch in reversed(self.history):
             if t_ms <= time_boot_ms:
-                return pos, yaw
-        return self.position_ned_m, self.yaw_rad
+                return Pose(pos, yaw, roll, pitch)
+        return Pose(self.position_ned_m, self.yaw_rad, self.roll_rad, self.pitch_rad)
 
     @property
     def height_m(self) -> float:

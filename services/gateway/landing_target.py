@@ -6,20 +6,42 @@ the vehicle's local NED frame; PX4's ``mavlink_receiver.cpp`` ``handle_message_l
 checked on PX4 SIH: other frames are refused); ArduPilot takes the same message (PLND_TYPE 1).
 ``time_usec`` is the frame's capture time in the autopilot's clock.
 
-Geometry: a downward camera with the pinhole model (focal length from the horizontal field of
-view), its image axes mounted along body axes (:func:`services.controller.landing.mounting`'s
-convention), level (the sim's camera, or a gimbal); the pad lies ``height_m`` below the camera.
+Geometry: the pinhole camera of the frame's intrinsics (principal point included), its image axes
+mounted along body axes (:func:`services.controller.landing.mounting`'s convention), rigidly on
+the body: the pixel's ray is de-rotated with the vehicle's roll and pitch at the frame's capture
+(:mod:`services.controller.tilt`, the controller's own tilt compensation), then met with the pad
+plane ``height_m`` below the vehicle, from the camera's place on the body (its lever arm).
+Without the de-rotation a tilt of 5 deg at 3 m puts the target 26 cm off, moving with the
+vehicle's own attitude while PX4 steers towards it.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
+
+from services.controller.tilt import MIN_RAY_Z, Intrinsics, body_to_level, mounting_matrix
 
 MAV_FRAME_LOCAL_NED = 1
 LANDING_TARGET_TYPE_VISION_FIDUCIAL = 2
 AXES: dict[str, tuple[float, float]] = {  # body (forward, right) unit vector of each name
     "forward": (1.0, 0.0), "back": (-1.0, 0.0), "right": (0.0, 1.0), "left": (0.0, -1.0)}
+
+
+class PadFix(NamedTuple):
+    """Where the pad is.
+
+    Local NED [m], angles from the optical axis along image x and y [rad], and the camera's
+    distance to it [m].
+    """
+
+    north_m: float
+    east_m: float
+    down_m: float
+    angle_x_rad: float
+    angle_y_rad: float
+    distance_m: float
 
 
 @dataclass(frozen=True)
@@ -38,39 +60,49 @@ class LandingTarget:
     type: int = LANDING_TARGET_TYPE_VISION_FIDUCIAL
 
 
-def pad_in_local_ned(centre_px: tuple[float, float], image_size_px: tuple[int, int],
-                     hfov_rad: float, image_axes: tuple[str, str], height_m: float,
-                     vehicle_ned_m: tuple[float, float, float], yaw_rad: float,
-                     ) -> tuple[float, float, float, float, float]:
+def pad_in_local_ned(centre_px: tuple[float, float], k: Intrinsics, image_axes: tuple[str, str],
+                     height_m: float, vehicle_ned_m: tuple[float, float, float], yaw_rad: float,
+                     roll_rad: float = 0.0, pitch_rad: float = 0.0,
+                     camera_position_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                     ) -> PadFix | None:
     """The pad centre in local NED, and its angles from the optical axis.
 
     Args:
         centre_px: the pad centre in the image (x right, y down from the top-left corner) [px].
-        image_size_px: (width, height) [px].
-        hfov_rad: horizontal field of view [rad].
+        k: the frame's pinhole intrinsics [px].
         image_axes: body directions of image +x and +y, e.g. ("right", "back").
-        height_m: the camera's height above the pad [m].
+        height_m: the vehicle's height above the pad [m].
         vehicle_ned_m: the vehicle's local NED position [m].
-        yaw_rad: the vehicle's yaw [rad].
+        yaw_rad: the vehicle's yaw at the frame's capture [rad].
+        roll_rad: its roll then [rad]; 0 for a camera kept level (a gimbal).
+        pitch_rad: its pitch then [rad]; 0 for a camera kept level.
+        camera_position_frd_m: the camera on the body (forward, right, down) [m], as PX4's
+            LTEST_SENS_POS_X/Y/Z.
 
     Returns:
-        (north, east, down) of the pad [m] and (angle_x, angle_y) [rad] along image x and y.
+        The pad's fix, or None when the pixel's ray does not meet the ground (at or above the
+        level horizon).
     """
-    w, h = image_size_px
-    f_px = (w / 2.0) / math.tan(hfov_rad / 2.0)
-    dx, dy = centre_px[0] - w / 2.0, centre_px[1] - h / 2.0
-    a_x, a_y = AXES[image_axes[0]], AXES[image_axes[1]]
-    fwd = (dx * a_x[0] + dy * a_y[0]) / f_px * height_m
-    right = (dx * a_x[1] + dy * a_y[1]) / f_px * height_m
+    m = mounting_matrix(AXES[image_axes[0]], AXES[image_axes[1]])
+    dx, dy = (centre_px[0] - k.cx_px) / k.fx_px, (centre_px[1] - k.cy_px) / k.fy_px
+    ray_body = (m[0][0] * dx + m[0][1] * dy, m[1][0] * dx + m[1][1] * dy, 1.0)
+    fwd_r, right_r, down_r = body_to_level(ray_body, roll_rad, pitch_rad)
+    if down_r < MIN_RAY_Z:
+        return None
+    arm_fwd, arm_right, arm_down = body_to_level(camera_position_frd_m, roll_rad, pitch_rad)
+    camera_height_m = height_m - arm_down
+    fwd = arm_fwd + fwd_r / down_r * camera_height_m
+    right = arm_right + right_r / down_r * camera_height_m
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     north = vehicle_ned_m[0] + c * fwd - s * right
     east = vehicle_ned_m[1] + s * fwd + c * right
-    return north, east, vehicle_ned_m[2] + height_m, math.atan2(dx, f_px), math.atan2(dy, f_px)
+    distance = camera_height_m * math.sqrt(fwd_r * fwd_r + right_r * right_r + down_r * down_r
+                                           ) / down_r
+    return PadFix(north, east, vehicle_ned_m[2] + height_m, math.atan(dx), math.atan(dy),
+                  distance)
 
 
-def landing_target(time_usec: int, pad: tuple[float, float, float, float, float],
-                   height_m: float) -> LandingTarget:
-    """LANDING_TARGET for :func:`pad_in_local_ned`'s result, captured at ``time_usec``."""
-    north, east, down, ax, ay = pad
-    distance = height_m * math.sqrt(1.0 + math.tan(ax) ** 2 + math.tan(ay) ** 2)
-    return LandingTarget(int(time_usec), north, east, down, ax, ay, distance)
+def landing_target(time_usec: int, fix: PadFix) -> LandingTarget:
+    """LANDING_TARGET for :func:`pad_in_local_ned`'s fix, captured at ``time_usec``."""
+    return LandingTarget(int(time_usec), fix.north_m, fix.east_m, fix.down_m, fix.angle_x_rad,
+                         fix.angle_y_rad, fix.distance_m)

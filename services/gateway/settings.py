@@ -54,7 +54,13 @@ class GatewaySettings(ServiceSettings):
     # "offboard": fly the controller's velocity setpoints. "landing_target": send the tracked pad
     # as LANDING_TARGET and let the autopilot land (PX4 AUTO.PRECLAND via COMMAND_LONG 23).
     landing_mode: Literal["offboard", "landing_target"] = "offboard"
-    camera_hfov_rad: float = Field(default=2.0, gt=0.0, lt=3.14)  # for LANDING_TARGET
+    # LANDING_TARGET's camera: the field of view when the track carries no intrinsics; de-rotate
+    # by the attitude (a body-fixed camera; False for a gimbal); its position on the body
+    # (forward, right, down) [m]. padland up sets the last two from the scenario's camera, as
+    # for the controller.
+    camera_hfov_rad: float = Field(default=2.0, gt=0.0, lt=3.14)
+    tilt_compensation: bool = True
+    camera_position_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     image_x_axis: Literal["forward", "back", "left", "right"] = "right"
     image_y_axis: Literal["forward", "back", "left", "right"] = "back"
     # Companion lost (services/gateway/companion_lost.py): no fresh setpoint in OFFBOARD for

@@ -65,7 +65,10 @@ def run_camera_only(session: zenoh.Session, bus_settings: BusSettings, settings:
                 detail["hil_states"] += 1
                 state.position_ned_m[:] = pose.position_ned_m
                 state.velocity_ned_mps[:] = pose.velocity_ned_mps
+                # The whole attitude: a body-fixed camera tilts with PX4's vehicle (rendered
+                # level, the controller's tilt compensation would add the error it removes).
                 state.yaw_rad = pose.yaw_rad
+                state.roll_rad, state.pitch_rad = pose.roll_rad, pose.pitch_rad
                 state.on_ground = bool(pose.position_ned_m[2] > -0.05)
                 clock.ns = pose.time_ns
                 if next_frame_ns is None:

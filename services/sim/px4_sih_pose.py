@@ -29,6 +29,8 @@ class TruePose:
     position_ned_m: np.ndarray
     velocity_ned_mps: np.ndarray
     yaw_rad: float
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
 
 
 class HilStatePose:
@@ -53,6 +55,7 @@ class HilStatePose:
         lat0, lon0, alt0 = self.origin
         north = math.radians(lat - lat0) * EARTH_RADIUS_M
         east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
-        _, _, yaw = euler_from_quaternion(list(msg.attitude_quaternion))
+        roll, pitch, yaw = euler_from_quaternion(list(msg.attitude_quaternion))
         return TruePose(self.time_ns, np.array([north, east, -(alt - alt0)]),
-                        np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0, yaw)
+                        np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0, yaw, roll,
+                        pitch)
