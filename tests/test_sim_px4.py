@@ -336,3 +336,22 @@ def test_precision_land_searches_then_falls_back_without_a_target() -> None:
     assert f.px4.precland.state == "search" and f.z < -4.0  # climbing to PLD_SRCH_ALT
     f.run(60, until=lambda fl: not fl.px4.armed)
     assert f.px4.precland.state == "fallback" and not f.px4.armed  # landed where it was
+
+
+def test_hil_state_quaternion_gives_the_whole_attitude() -> None:
+    """The camera-only sim renders PX4's roll and pitch too (a body-fixed camera tilts)."""
+    from services.sim.px4_sih_pose import HilStatePose
+
+    roll, pitch, yaw = 0.1, -0.05, 1.0
+    # ZYX Euler -> quaternion [w, x, y, z], by hand.
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+         cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+    msg = mavlink.MAVLink_hil_state_quaternion_message(
+        1_000_000, q, 0, 0, 0, 473_977_420, 85_455_940, 488_000, 10, -20, 5, 0, 0, 0, 0, 0)
+    pose = HilStatePose().update(msg)
+    assert (pose.roll_rad, pose.pitch_rad, pose.yaw_rad) == pytest.approx((roll, pitch, yaw),
+                                                                           abs=1e-9)
+    assert pose.velocity_ned_mps == pytest.approx([0.1, -0.2, 0.05])
