@@ -281,3 +281,29 @@ def test_polar_resampling_is_defined_past_the_image_edge() -> None:
         np.testing.assert_array_equal(matcher._polar(gray, (10.5, 20.5), 60.0), first)
     # angle 180 deg (row 180) points along -x: from r = 11 px on it is outside the image
     assert first[180, 0] == 200.0 and first[180, -1] == 0.0
+
+
+def test_a_frame_without_edges_costs_no_search(pads, renderers):
+    """The ideal camera on the ground sees smooth, magnified ground: no edge, so no search.
+
+    And the bound sits far below a pad's edges at the eval's hardest: 8 m up, in the eval's low
+    light (intensities x 0.22).
+    """
+    from services.detector.backends import GlobalBackend, _max_gradient
+    from services.detector.detector import to_gray, work_image
+    from services.detector.geometry import SearchRegion
+
+    params = BackendParams()
+    backend = GlobalBackend(pads["default"], params)
+    smooth = renderers["default"].render(np.array([0.0, 0.0, -0.02]), 0.0,
+                                         np.array([500.0, 500.0, 0.0]), 0.0).copy()
+    det = backend.detect(smooth)
+    assert not det.valid and det.reason == "global: no candidate"
+    for kind in PADS:
+        image, _ = shot(renderers[kind], 8.0, 0.3)
+        gray = (to_gray(image).astype(np.float32) * 0.22).astype(np.uint8)
+        h, w = gray.shape
+        work = work_image(gray, SearchRegion(0, 0, w, h, params.global_frame_width_px / w))
+        assert _max_gradient(work.astype(np.float32)) > 3 * params.global_min_gradient, kind
+        assert GlobalBackend(pads[kind], params).detect(
+            cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)).valid, kind

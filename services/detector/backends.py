@@ -87,6 +87,12 @@ class BackendParams:
         global_min_pad_px: smallest pad side searched, in downscaled px.
         global_scale_step: ratio of consecutive template sizes.
         global_candidates: best NCC peaks verified per frame.
+        global_min_gradient: a frame (or region) whose strongest edge, the largest 3x3 Sobel
+            gradient magnitude of the downscaled work image [gray levels], is below this holds
+            no pad: it costs no search. Measured: frames where the pad was then found had at
+            least 117 (``padland eval vision``, paper pad; default 157, fiducial 197; landing
+            trials in ideal, default and low-light 435); the smooth ground the ``ideal`` camera
+            sees from the ground 11-12, noisy ground 23.
         global_min_polar_ncc: a frame whose best peak's polar NCC (before polishing) is below
             this has no candidate, and costs no polishing and no ECC. Measured before polishing
             on the three pads: pads that were then found scored at least 0.396 (landing
@@ -119,6 +125,7 @@ class BackendParams:
     global_min_pad_px: float = 10.0
     global_scale_step: float = 1.2
     global_candidates: int = 3
+    global_min_gradient: float = 30.0
     global_min_polar_ncc: float = 0.35
     global_min_correlation: float = 0.8
     global_min_score: float = 1.5
@@ -358,6 +365,13 @@ def _subpixel_peak(res: np.ndarray, px: int, py: int) -> tuple[float, float]:
     fx = px + (offset(res[py, px - 1], res[py, px], res[py, px + 1]) if 0 < px < w - 1 else 0.0)
     fy = py + (offset(res[py - 1, px], res[py, px], res[py + 1, px]) if 0 < py < h - 1 else 0.0)
     return float(fx), float(fy)
+
+
+def _max_gradient(img: np.ndarray) -> float:
+    """The largest 3x3 Sobel gradient magnitude of a float32 image [its units per px]."""
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
+    return math.sqrt(float((gx * gx + gy * gy).max()))
 
 
 def _quad_area(c: np.ndarray) -> float:
@@ -671,6 +685,8 @@ class GlobalBackend:
         k = min(1.0, self.params.global_frame_width_px / (base.x1_px - base.x0_px))
         base = SearchRegion(base.x0_px, base.y0_px, base.x1_px, base.y1_px, k)
         frames = [work_image(gray, base).astype(np.float32)]
+        if _max_gradient(frames[0]) < self.params.global_min_gradient:
+            return []
         while min(frames[-1].shape) >= 48:
             frames.append(cv2.resize(frames[-1], None, fx=0.5, fy=0.5,
                                      interpolation=cv2.INTER_AREA))
