@@ -88,11 +88,11 @@ class BackendParams:
         global_scale_step: ratio of consecutive template sizes.
         global_candidates: best NCC peaks verified per frame.
         global_min_gradient: a frame (or region) whose strongest edge, the largest 3x3 Sobel
-            gradient magnitude of the downscaled work image [gray levels], is below this holds
-            no pad: it costs no search. Measured: frames where the pad was then found had at
-            least 117 (``padland eval vision``, paper pad; default 157, fiducial 197; landing
-            trials in ideal, default and low-light 435); the smooth ground the ``ideal`` camera
-            sees from the ground 11-12, noisy ground 23.
+            gradient magnitude of the downscaled work image (a sharp step of g grey levels gives
+            4 g), is below this holds no pad: it costs no search. Measured: frames where the
+            pad was then found had at least 117 (``padland eval vision``, paper pad; default
+            157, fiducial 197; landing trials in ideal, default and low-light 435); the smooth
+            ground the ``ideal`` camera sees from the ground 11-12, noisy ground 23.
         global_min_polar_ncc: a frame whose best peak's polar NCC (before polishing) is below
             this has no candidate, and costs no polishing and no ECC. Measured before polishing
             on the three pads: pads that were then found scored at least 0.396 (landing
@@ -368,7 +368,7 @@ def _subpixel_peak(res: np.ndarray, px: int, py: int) -> tuple[float, float]:
 
 
 def _max_gradient(img: np.ndarray) -> float:
-    """The largest 3x3 Sobel gradient magnitude of a float32 image [its units per px]."""
+    """The largest 3x3 Sobel gradient magnitude of a float32 image (4 g at a sharp step of g)."""
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
     return math.sqrt(float((gx * gx + gy * gy).max()))
