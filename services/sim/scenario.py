@@ -44,7 +44,7 @@ from services.sim.dynamics import DynamicsParams
 from services.sim.px4 import Px4Params
 from services.sim.sensors import Estimator, Rangefinder
 from services.sim.wind import Wind
-from services.sim.world import PadBehaviour, World, place
+from services.sim.world import World, place
 
 Axis = Literal["forward", "back", "left", "right"]
 PadMotion = Literal["static", "linear", "circle"]
@@ -509,10 +509,8 @@ def build_world(scn: Scenario, pad_image: np.ndarray, seed: int,
         attitude_tau_s=v.attitude_tau_s, max_tilt_rad=math.radians(v.max_tilt_deg),
         drag_linear_1ps=v.drag_linear_1ps, drag_quadratic_1pm=v.drag_quadratic_1pm)
     px4 = dataclasses.replace(px4_params or Px4Params(), control_latency_s=scn.latency.control_s)
-    behaviour = PadBehaviour(**{f.name: getattr(pad, f.name)
-                                for f in dataclasses.fields(PadBehaviour)})
     rangefinder = Rangefinder(scn.rangefinder, seeds[2]) if scn.rangefinder.enabled else None
     return World(placement, renderer, dynamics, px4, wind=Wind(scn.wind, seeds[0]),
                  estimator=Estimator(scn.estimator, seeds[1]), rangefinder=rangefinder,
                  effects=CameraEffects(cam, cam.width_px, cam.height_px, seeds[3]),
-                 pad=behaviour)
+                 pad=pad)

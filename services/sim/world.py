@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from services.sim.camera_model import (
 from services.sim.dynamics import Dynamics, DynamicsParams, VehicleState, WindField
 from services.sim.px4 import Px4Params, Px4StandIn
 from services.sim.sensors import Estimator, Rangefinder
+
+if TYPE_CHECKING:
+    from services.sim.scenario import PadConfig
 
 
 @dataclass(frozen=True)
@@ -73,21 +77,6 @@ def _wrap_angle(a_rad: float) -> float:
 
 
 @dataclass(frozen=True)
-class PadBehaviour:
-    """How the pad moves and when it is hidden (see :class:`services.sim.scenario.PadConfig`)."""
-
-    motion: str = "static"
-    velocity_ne_mps: tuple[float, float] = (0.0, 0.0)
-    circle_radius_m: float = 1.0
-    circle_speed_mps: float = 0.3
-    motion_start_s: float = 0.0
-    occlusion_start_s: float | None = None
-    occlusion_below_height_m: float | None = None
-    occlusion_duration_s: float = 0.0
-    occlusion_fraction: float = 1.0
-
-
-@dataclass(frozen=True)
 class Shot:
     """One camera frame.
 
@@ -118,10 +107,14 @@ class World:
                  dynamics_params: DynamicsParams | None = None,
                  px4_params: Px4Params | None = None, *, wind: WindField | None = None,
                  estimator: Estimator | None = None, rangefinder: Rangefinder | None = None,
-                 effects: CameraEffects | None = None, pad: PadBehaviour | None = None) -> None:
+                 effects: CameraEffects | None = None, pad: PadConfig | None = None) -> None:
         self.placement = placement
         self.renderer = renderer
-        self.pad = pad or PadBehaviour()
+        if pad is None:
+            from services.sim.scenario import PadConfig  # scenario imports this module
+
+            pad = PadConfig()
+        self.pad = pad  # how the pad moves and when it is hidden
         self.effects = effects
         self.time_s = 0.0
         self._pad_start = np.array(placement.pad_position_ned_m, dtype=float)
