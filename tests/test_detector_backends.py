@@ -307,3 +307,38 @@ def test_a_frame_without_edges_costs_no_search(pads, renderers):
         assert _max_gradient(work.astype(np.float32)) > 3 * params.global_min_gradient, kind
         assert GlobalBackend(pads[kind], params).detect(
             cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)).valid, kind
+
+
+def test_auto_searches_every_nth_frame_once_lost_and_finds_the_pad_within_n(pads, renderers):
+    """Lost for ``lost_search_after`` frames: a search every ``lost_search_period`` frames only.
+
+    Truth: the rendered pad appears at every phase of the search cycle; the first valid frame
+    must come within ``period`` frames, at the cycle's next search.
+    """
+    params = BackendParams()
+    after, period = params.lost_search_after, params.lost_search_period
+    empty = pad_free_frames(pads["default"], 3)[2]  # textured ground at 4 m: searched, fails
+    image, truth = shot(renderers["default"], 3.5, 0.7)
+    for phase in range(period):
+        auto = make_backend("auto", pads["default"], params)
+        searched, skipped = [], []
+        for _ in range(after + phase):
+            det = auto.detect(empty)
+            assert not det.valid
+            (skipped if det.reason.startswith("lost for") else searched).append(det)
+        assert len(searched) == after + (phase + period - 1) // period
+        assert len(skipped) == phase - (phase + period - 1) // period
+        waited = 0
+        while not (det := auto.detect(image)).valid:
+            waited += 1
+            assert det.reason.startswith("lost for"), det.reason
+        assert waited == (period - phase) % period
+        assert corner_error(det.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"]
+        # Found again: the next frame searches.
+        assert not auto.detect(empty).reason.startswith("lost for")
+    # A reset forgets the count: the frame after it searches.
+    for _ in range(after + 1):
+        auto.detect(empty)
+    assert auto.detect(empty).reason.startswith("lost for")
+    auto.reset()
+    assert not auto.detect(empty).reason.startswith("lost for")

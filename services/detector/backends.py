@@ -111,6 +111,13 @@ class BackendParams:
         fiducial_refine: refine the markers' homography with ECC over the whole pad (kept
             only if ECC validates it): marker corners of a ~20 px tag are off by 1-2 px, which
             the extrapolation to the pad's corners doubles.
+        lost_search_after: ``auto`` only: once this many frames in a row had no pad, it
+            acquires only on every ``lost_search_period``-th frame and reports the others
+            invalid at no cost. A failed full-frame acquisition costs 35-80 ms (640x480, a
+            view filled by the pad after touchdown, or the climb off the pad), longer than a
+            camera period: searching every frame then delays every later frame. 0 disables.
+        lost_search_period: see ``lost_search_after``; re-acquisition then waits at most
+            ``lost_search_period - 1`` frames.
     """
 
     feature: DetectorParams = field(default_factory=DetectorParams)
@@ -133,6 +140,8 @@ class BackendParams:
     fiducial_dictionary: str = "DICT_APRILTAG_36h11"
     fiducial_ids: tuple[int, ...] = ()
     fiducial_refine: bool = True
+    lost_search_after: int = 10
+    lost_search_period: int = 4
 
 
 class Backend(Protocol):
@@ -896,6 +905,8 @@ class AutoBackend:
        last pose), then, if that fails too, in the full frame: markers first when the template
        has any (then refined by ECC), else the global search (rotation-invariant NCC, polar
        rotation, ECC).
+    3. After ``lost_search_after`` frames in a row without the pad, step 2 runs only on every
+       ``lost_search_period``-th frame; the frames between are invalid without a search.
 
     Args:
         template_image: the pad, uint8 gray or BGR.
@@ -915,10 +926,12 @@ class AutoBackend:
         except ValueError:
             self.fiducial = None  # no markers in this pad: global acquisition only
         self._last_H: np.ndarray | None = None  # noqa: N815
+        self._misses = 0  # frames in a row without the pad
 
     def reset(self) -> None:
         """Forget the last homography: the next frame is a full acquisition."""
         self._last_H = None
+        self._misses = 0
 
     def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
         """Track from the last homography, else acquire (see the class docstring)."""
@@ -929,10 +942,17 @@ class AutoBackend:
             H0 = last if prior is None else moved_by_prior(last, self.template_size_px, prior)  # noqa: N806
             det = self.direct.refine(gray, H0, "auto/direct", self.params.direct_min_correlation)
         if det is None or not det.valid:
-            region, side = self._acquisition_region(gray, prior, last)
-            det = self._acquire(gray, region, side)
-            if not det.valid and region is not None:
-                det = self._acquire(gray, None, None)  # fall back to the full frame
+            p = self.params
+            lost = p.lost_search_after > 0 and self._misses >= p.lost_search_after
+            if lost and (self._misses - p.lost_search_after) % max(p.lost_search_period, 1):
+                det = Detection(False, f"lost for {self._misses} frames: searching every "
+                                f"{p.lost_search_period}th frame", backend=self.name)
+            else:
+                region, side = self._acquisition_region(gray, prior, last)
+                det = self._acquire(gray, region, side)
+                if not det.valid and region is not None:
+                    det = self._acquire(gray, None, None)  # fall back to the full frame
+        self._misses = 0 if det.valid else self._misses + 1
         self._last_H = det.homography if det.valid else None
         return det
 
