@@ -264,9 +264,14 @@ def test_final_lands_while_tracking_when_half_the_pad_has_left_the_view() -> Non
     assert c.visible_fraction(track(size_px=100, dx_px=370)) == 0.0  # wholly off the image
     cmd = clock.step(height_m=0.5, size_px=560)
     assert cmd.phase is P.FINAL and cmd.mode is SetpointMode.DESCEND
-    cmd = clock.step(height_m=0.5, size_px=1000, dx_px=30)  # too little in view, off-centre
+    # too little in view and off-centre past land_overfill_error_px (40 px)
+    cmd = clock.step(height_m=0.5, size_px=1000, dx_px=45)
     assert cmd.phase is P.FINAL
-    cmd = clock.step(height_m=0.5, size_px=1000)
+    # 30 px: outside the 20 px of Algorithm 2 (below its 0.2 m, 86 % in view), inside the 40 px
+    # of an overfilled pad
+    cmd = clock.step(height_m=0.18, size_px=560, dx_px=30)
+    assert cmd.phase is P.FINAL
+    cmd = clock.step(height_m=0.5, size_px=1000, dx_px=30)
     assert cmd.phase is P.LANDED and cmd.mode is SetpointMode.LAND
     assert "31% of the pad in view" in cmd.phase_reason
 

@@ -151,6 +151,9 @@ class LandingConfig:
     final_approach_height_m: float = 0.0  # PLD_FAPPR_ALT: lost below it in FINAL -> land
     land_when_overfilled: bool = True  # lost in FINAL right after the pad overfilled the view
     land_visible_fraction: float = 0.5  # FINAL lands (centred, aligned) below this much in view
+    # centring tolerance of that landing: the track is about to be lost, and a landing decided
+    # on it beats a blind one after the loss
+    land_overfill_error_px: float = 40.0
 
 
 @dataclass(frozen=True)
@@ -362,13 +365,18 @@ class LandingController:
         Also (ours) when less than ``land_visible_fraction`` of the pad is in view (``visible``,
         :meth:`visible_fraction`): the
         detector is about to lose it (its ECC needs 30 % in view), and the decision is better
-        taken on a tracking state than on a lost one.
+        taken on a tracking state than on a lost one; centred then within
+        ``land_overfill_error_px`` (40 px: 3.7 cm for a 1 m pad 1080 px wide, at 0.29 m
+        with the 640 px camera), since waiting for 20 px in wind ended in the loss.
         """
         c = self.config
-        low = (height_m <= c.preset.descent.land_height_m
-               or visible < c.land_visible_fraction)
-        return (low and self.centred(e, c.land_max_error_px)
-                and self.aligned(e, c.land_max_heading_error_rad))
+        if visible < c.land_visible_fraction:
+            tolerance_px = max(c.land_max_error_px, c.land_overfill_error_px)
+        elif height_m <= c.preset.descent.land_height_m:
+            tolerance_px = c.land_max_error_px
+        else:
+            return False
+        return self.centred(e, tolerance_px) and self.aligned(e, c.land_max_heading_error_rad)
 
     def off_centre_too_long(self) -> bool:
         """Off-centre by REAPPROACH_FACTOR x descend_max_error_px for reapproach_after_s."""

@@ -18,6 +18,7 @@ setting                       modelled on                      meaning here
                                                                overfilled the view: land
 ``land_visible_fraction`` 0.5 (ours)                           FINAL lands (centred, aligned)
                                                                with less of the pad in view
+``land_overfill_error_px``    40 px (ours)                     ... if centred within it
 ``climb_on_start`` True       (PX4 climbs to PLD_SRCH_ALT)     pad never seen: climb, not hold
 ============================  ===============================  ====================================
 """
@@ -108,6 +109,7 @@ class ControllerSettings(ServiceSettings):
     final_approach_height_m: float = Field(default=0.0, ge=0.0, le=10.0)  # PLD_FAPPR_ALT
     land_when_overfilled: bool = True  # lost in FINAL after the pad overfilled the view: land
     land_visible_fraction: float = Field(default=0.5, ge=0.0, le=1.0)  # FINAL lands below it
+    land_overfill_error_px: float = Field(default=40.0, ge=0.0, le=1000.0)  # ... if centred
 
     @model_validator(mode="after")
     def _axes_perpendicular(self) -> ControllerSettings:
