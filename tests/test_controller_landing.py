@@ -14,6 +14,7 @@ from services.controller.landing import (
     LandingConfig,
     LandingController,
     LandingInputs,
+    Touchdown,
     TrackInput,
     VehicleInput,
     mounting,
@@ -511,3 +512,25 @@ def test_closed_loop_recovers_from_a_hidden_pad() -> None:
     assert all(r[7] <= 0.0 for r in hidden)  # never descends while hidden
     assert min(r[7] for r in hidden) < 0.0  # climbed
     assert all(r[7] <= 0.0 for r in log if r[8] is not TrackStatus.TRACKING)
+
+
+def test_touchdown_in_offboard_descends_after_the_landing_condition_until_disarmed() -> None:
+    """``touchdown`` offboard: LANDED keeps OFFBOARD and descends at touchdown_descent_mps,
+    centring while the pad is tracked, with zero horizontal velocity once it is lost."""
+    c = LandingController(config(touchdown=Touchdown.OFFBOARD, touchdown_descent_mps=0.4))
+    clock = Clock(c)
+    clock.step(height_m=0.8, size_px=250)
+    cmd = clock.step(height_m=0.18, size_px=600, dx_px=10)
+    assert cmd.phase is P.LANDED and cmd.mode is SetpointMode.DESCEND
+    assert cmd.vz_body_mps == pytest.approx(0.4)
+    assert cmd.vy_body_mps > 0.0  # the pad right of the image centre: fly right
+    for status in (TrackStatus.COASTING, TrackStatus.LOST, None):
+        cmd = clock.step(status, height_m=0.1)
+        assert cmd.phase is P.LANDED and cmd.mode is SetpointMode.DESCEND
+        assert cmd.vz_body_mps == pytest.approx(0.4)
+        assert cmd.vx_body_mps == cmd.vy_body_mps == cmd.yaw_rate_radps == 0.0
+    # the default hands over to the autopilot's land
+    c = LandingController(config())
+    clock = Clock(c)
+    clock.step(height_m=0.8, size_px=250)
+    assert clock.step(height_m=0.18, size_px=600).mode is SetpointMode.LAND

@@ -120,3 +120,11 @@ def test_descents_while_not_tracking_counts_only_unsafe_descents() -> None:
     # The configured final action after the last retry (land in place, blind) counts apart.
     assert descents_while_not_tracking(["lost", "lost"], ["hold", "land"], [0.0, 0.0],
                                        ["coast", "fallback"]) == 0
+    # Touchdown flown in OFFBOARD: the landing condition, met while tracking, latched LANDED;
+    # its descent after the pad left the view is that one decision, not a new blind descent.
+    assert descents_while_not_tracking(
+        ["tracking", "tracking", "coasting", "lost"], ["descend", "descend", "descend", "descend"],
+        [0.2, 0.5, 0.5, 0.5], ["final", "landed", "landed", "landed"]) == 0
+    # ... but a LANDED decision taken on a state that was not tracking counts.
+    assert descents_while_not_tracking(["tracking", "coasting"], ["descend", "descend"],
+                                       [0.2, 0.5], ["final", "landed"]) == 1

@@ -282,3 +282,29 @@ def test_a_restarted_gateway_follows_a_landing_and_never_takes_off_again() -> No
     to_ready(m)
     m.observe_home(HOME_AMSL_M)
     assert commands(m.step(0.1)) == [px4.MAV_CMD_COMPONENT_ARM_DISARM]
+
+
+def test_a_touchdown_flown_in_offboard_ends_landed_once_px4_disarms() -> None:
+    """PX4 SIH, seen here: OFFBOARD with a 0.5 m/s down setpoint touched down, EXTENDED_SYS_STATE
+    said ON_GROUND, and commander auto-disarmed (COM_DISARM_LAND) with the mode still OFFBOARD."""
+    m = Mission(MissionConfig())
+    to_ready(m)
+    m.observe_heartbeat(FlightMode.OFFBOARD, armed=True)
+    m.phase = P.OFFBOARD  # reached as in test_full_auto_sequence
+    m.observe_landed_state(LandedState.IN_AIR)
+    m.step(1.0)
+    m.observe_landed_state(LandedState.ON_GROUND)
+    m.step(2.0)
+    assert m.phase is P.OFFBOARD  # touchdown, still armed
+    assert any("touchdown in OFFBOARD" in t.reason for t in m.take_transitions())
+    m.observe_heartbeat(FlightMode.OFFBOARD, armed=False)
+    m.step(4.0)
+    assert m.phase is P.LANDED
+    # A pilot selecting OFFBOARD on the ground, disarmed, has not landed anything.
+    m = Mission(MissionConfig(auto_mission=False))
+    to_ready(m)
+    m.observe_heartbeat(FlightMode.OFFBOARD, armed=False)
+    m.step(1.0)
+    assert m.phase is P.OFFBOARD
+    m.step(2.0)
+    assert m.phase is P.OFFBOARD

@@ -46,9 +46,14 @@ Laws (paper section IV):
   the last known pad position fits the field of view (capped at ``search_height_m``) while
   flying towards that position; at most ``max_retries`` times, then the final action.
 
+- touchdown (LANDED): ``touchdown`` ``autopilot`` sends LAND (the autopilot's land);
+  ``offboard`` keeps OFFBOARD, descending at ``touchdown_descent_mps`` (centring while the pad
+  is tracked, else zero horizontal velocity) until the autopilot's land detector disarms.
+
 Required inputs: fresh telemetry (within ``telemetry_timeout_s``) in offboard, else IDLE. A
-descent is commanded only while the newest track state is fresh and ``tracking``; no input that
-the schemas accept makes :meth:`LandingController.update` raise (out-of-range numbers are
+descent is commanded only while the newest track state is fresh and ``tracking``, or once the
+landing condition (met on such a state) latched LANDED with ``touchdown`` ``offboard``; no
+input that the schemas accept makes :meth:`LandingController.update` raise (out-of-range numbers are
 clamped and the clamp counted in :attr:`LandingController.clamped`).
 """
 
@@ -77,6 +82,19 @@ SEARCH_XY_GAIN_PER_S = 0.5  # [1/s] velocity towards the last known pad position
 HEIGHT_TOL_M = 0.05  # [m] within this of the search target counts as there
 MIN_OFFSET_HEIGHT_M = 0.1  # [m] the camera offset's image shift is computed at least this high
 DEFAULT_FRAME_S = 0.05  # [s] frame period assumed for a per-frame descent before any dt
+
+
+class Touchdown(StrEnum):
+    """How the vehicle gets from the landing condition to the ground."""
+
+    # NAV_LAND: the autopilot lands where its position estimate says the vehicle is. PX4 SIH's
+    # estimate drifted 0.2-0.3 m from the truth in those seconds, and the vehicle with it.
+    AUTOPILOT = "autopilot"
+    # Stay in OFFBOARD: descend at touchdown_descent_mps, centring on the image while the pad
+    # is tracked, else zero horizontal velocity, until the autopilot's land detector disarms
+    # (PX4 does this in OFFBOARD too: MulticopterLandDetector needs a commanded descent, and
+    # commander's COM_DISARM_LAND auto-disarm is not tied to a mode).
+    OFFBOARD = "offboard"
 
 
 class FinalAction(StrEnum):
@@ -154,6 +172,8 @@ class LandingConfig:
     # centring tolerance of that landing: the track is about to be lost, and a landing decided
     # on it beats a blind one after the loss
     land_overfill_error_px: float = 40.0
+    touchdown: Touchdown = Touchdown.AUTOPILOT  # after the landing condition (LANDED)
+    touchdown_descent_mps: float = 0.5  # [m/s] touchdown OFFBOARD's descent
 
 
 @dataclass(frozen=True)
@@ -580,6 +600,14 @@ class LandingController:
         c = self.config
         phase = self.phase
         if phase is LandingPhase.LANDED:
+            if c.touchdown is Touchdown.OFFBOARD:
+                vx = vy = yaw_rate = 0.0
+                if s.tracking and s.errors is not None:
+                    vx, vy, yaw_rate = self._centre(s)
+                return self._command(SetpointMode.DESCEND, "touchdown in OFFBOARD, "
+                                     + ("centring on the pad" if s.tracking else
+                                        "zero horizontal velocity"), s, vx, vy,
+                                     c.touchdown_descent_mps, yaw_rate, height_target_m=0.0)
             return self._command(SetpointMode.LAND, "landing: handed over to the autopilot", s,
                                  height_target_m=0.0)
         if phase is LandingPhase.FALLBACK:
@@ -715,7 +743,9 @@ class LandingController:
             return SetpointCommand(mode, reason, phase=self.phase, phase_reason=self.phase_reason,
                                    retries=self.retries,
                                    track_status=track.status if track is not None else None)
-        if vz > 0.0 and not s.tracking:  # the invariant, whatever a phase computed
+        # The invariant, whatever a phase computed; LANDED's touchdown was decided on a
+        # tracking state and latched, as NAV_LAND is.
+        if vz > 0.0 and not s.tracking and self.phase is not LandingPhase.LANDED:
             vz, mode = 0.0, SetpointMode.HOLD if mode is SetpointMode.DESCEND else mode
         e = s.errors
         cmd = SetpointCommand(

@@ -20,6 +20,9 @@ setting                       modelled on                      meaning here
                                                                with less of the pad in view
 ``land_overfill_error_px``    40 px (ours)                     ... if centred within it
 ``climb_on_start`` True       (PX4 climbs to PLD_SRCH_ALT)     pad never seen: climb, not hold
+``touchdown`` autopilot       (ours)                           after the landing condition: LAND
+                                                               (autopilot) or descend in
+                                                               OFFBOARD (offboard) to disarm
 ============================  ===============================  ====================================
 """
 
@@ -33,7 +36,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import Field, model_validator
 from pydantic_settings import SettingsConfigDict
 
-from services.controller.landing import FinalAction, LandingConfig, mounting
+from services.controller.landing import FinalAction, LandingConfig, Touchdown, mounting
 from services.controller.pid import PidGains
 from services.controller.presets import PRESETS, GainPreset
 from services.runtime.settings import ServiceSettings
@@ -110,6 +113,8 @@ class ControllerSettings(ServiceSettings):
     land_when_overfilled: bool = True  # lost in FINAL after the pad overfilled the view: land
     land_visible_fraction: float = Field(default=0.5, ge=0.0, le=1.0)  # FINAL lands below it
     land_overfill_error_px: float = Field(default=40.0, ge=0.0, le=1000.0)  # ... if centred
+    touchdown: Touchdown = Touchdown.AUTOPILOT  # after the landing condition: LAND or OFFBOARD
+    touchdown_descent_mps: float = Field(default=0.5, gt=0.0, le=3.0)
 
     @model_validator(mode="after")
     def _axes_perpendicular(self) -> ControllerSettings:

@@ -29,6 +29,7 @@ from services.launcher.summary import approach_start_ns, find_touchdown
 NS_PER_S = 1e9
 TRACKING = "tracking"
 FALLBACK_PHASE = "fallback"  # the controller's final action after its last retry
+LANDED_PHASE = "landed"  # the controller's landing condition, latched
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,9 @@ def descents_while_not_tracking(statuses: Sequence[str], modes: Sequence[str],
     A descent is what :func:`descending` says; the status is that of the state the setpoint
     was derived from. Setpoints of the controller's ``fallback`` phase (the configured final
     action after the last retry, e.g. land in place) are a deliberate blind descent and are
-    counted apart (``fallbacks`` of a trial), not here.
+    counted apart (``fallbacks`` of a trial), not here. In the ``landed`` phase only its first
+    setpoint is the decision (taken on a tracking state and latched): the descent that follows,
+    the autopilot's land or the touchdown flown in OFFBOARD, is not counted again.
 
     Args:
         statuses: the track status of each setpoint's state, in order.
@@ -91,13 +94,14 @@ def descents_while_not_tracking(statuses: Sequence[str], modes: Sequence[str],
         vz_mps: each setpoint's body down velocity [m/s].
         phases: each setpoint's controller phase (None: no phase known, nothing excluded).
     """
-    count, previous = 0, ""
+    count, previous, previous_phase = 0, "", ""
     phases = phases if phases is not None else [""] * len(modes)
     for status, mode, vz, phase in zip(statuses, modes, vz_mps, phases, strict=True):
+        latched = phase == LANDED_PHASE and previous_phase == LANDED_PHASE
         if (mode and descending(mode, vz, previous) and status != TRACKING
-                and phase != FALLBACK_PHASE):
+                and phase != FALLBACK_PHASE and not latched):
             count += 1
-        previous = mode
+        previous, previous_phase = mode, phase
     return count
 
 

@@ -12,6 +12,7 @@ With ``auto_mission`` (PX4 semantics)::
     TAKEOFF --AUTO.LOITER at start altitude--> (DO_SET_MODE OFFBOARD) --mode OFFBOARD--> OFFBOARD
     OFFBOARD --land setpoint--> LANDING (NAV_LAND) --on ground and disarmed--> LANDED
     OFFBOARD --rtl setpoint--> LANDING (NAV_RETURN_TO_LAUNCH) --on ground and disarmed--> LANDED
+    OFFBOARD --on ground and disarmed (the controller's touchdown in OFFBOARD)--> LANDED
 
 Started (or restarted) with the vehicle armed in the air, the gateway resumes: READY -->
 OFFBOARD if PX4 is still in OFFBOARD, else READY --> TAKEOFF (DO_SET_MODE OFFBOARD at once;
@@ -96,6 +97,7 @@ class Mission:
         self._resuming = False  # armed in the air at start: OFFBOARD without a takeoff
         self._offboard_requested_s: float | None = None
         self._touchdown = False
+        self._flown_in_offboard = False  # airborne seen in OFFBOARD: a touchdown there counts
         self.target_sent = False  # a LANDING_TARGET went to the autopilot (landing_target)
         self._outcomes: dict[int, px4.CommandOutcome] = {}
         self._transitions: list[Transition] = []
@@ -284,7 +286,18 @@ class Mission:
                 and self.height_m >= self.config.start_altitude_m - self.config.takeoff_tolerance_m)
 
     def _offboard(self, now_s: float) -> list[CommandRequest]:
-        if self.flight_mode is FlightMode.AUTO_LAND:
+        if self.landed_state in AIRBORNE:
+            self._flown_in_offboard = True
+        grounded = self._flown_in_offboard and self.landed_state is LandedState.ON_GROUND
+        if grounded and not self.armed:
+            # The controller flew the touchdown in OFFBOARD (touchdown=offboard); PX4 stays in
+            # OFFBOARD after its land detector's auto-disarm.
+            self._go(GatewayPhase.LANDED, "on ground and disarmed in OFFBOARD", now_s)
+        elif grounded and not self._touchdown:
+            self._touchdown = True
+            self._transitions.append(Transition(self.phase, self.phase, "touchdown in "
+                                                "OFFBOARD: waiting for the auto-disarm"))
+        elif self.flight_mode is FlightMode.AUTO_LAND:
             self._go(GatewayPhase.LANDING, "autopilot switched to AUTO.LAND", now_s)
         elif self.flight_mode is not FlightMode.OFFBOARD:
             if self.config.auto_mission:
