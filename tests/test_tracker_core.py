@@ -95,7 +95,10 @@ def test_track_matches_filterpy_over_200_steps_with_varying_dt():
             kf.Q = white_noise_acceleration_q(dt_s, p.q_accel)
             kf.predict()
             if z is not None:
-                kf.update(z)
+                # R of this observation: the sizes' std grows by size_std_frac of the size
+                extra = np.diag([0.0, 0.0, (p.size_std_frac * z[2]) ** 2,
+                                 (p.size_std_frac * z[3]) ** 2, 0.0])
+                kf.update(z, R=p.R + extra)
         np.testing.assert_allclose(est.x, kf.x, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(est.P, kf.P, rtol=1e-12, atol=1e-9)
         assert est.status in ("tracking", "coasting")
@@ -224,3 +227,25 @@ def test_bad_params_and_inputs_are_refused():
         TrackParams(tracking_max_age_s=2.0, lost_after_s=1.0)
     with pytest.raises(ValueError, match="z must be"):
         PadTrack().step(0.0, np.array([1.0, 2.0]))
+
+
+def test_a_pad_growing_past_the_view_near_the_ground_is_not_gated_out():
+    """The last 0.3 m of a descent at 0.2 m/s, as the ``default`` scenario's seed 71 measured it:
+    O = f L / h (f 205.5 px, L 1 m) grows 20-40 px per frame, and the size measured on a pad past
+    every image edge jumps by up to 15 px more than that (a dropped frame before it). The sizes'
+    R then grows with the size; without that the gate rejected such frames in a row."""
+    f_px, stamp_s, h_m = 205.5, 50.0, 0.5
+    z_at = lambda h, jump: np.array([320.0, 240.0, f_px / h + jump, f_px / h + jump, 0.0])  # noqa: E731
+    runs = {}
+    for frac in (TrackParams().size_std_frac, 0.0):
+        trk, rejected, t, h = PadTrack(TrackParams(size_std_frac=frac)), 0, stamp_s, h_m
+        for i in range(25):  # down to 0.25 m
+            t, h = t + 0.05, h - 0.2 * 0.05
+            if i == 18:
+                continue  # a dropped frame
+            est = trk.step(t, z_at(h, 15.0 if i in (19, 20) else 0.0))
+            rejected += not est.updated
+        runs[frac] = rejected
+        assert f_px / h > 640  # the pad is wider than the image at the end
+    assert runs[TrackParams().size_std_frac] == 0
+    assert runs[0.0] >= 2

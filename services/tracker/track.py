@@ -47,6 +47,12 @@ Q_ACCEL = (2.0e6, 2.0e6, 20000.0, 20000.0, 0.2)  # [px^2/s^3 x4, rad^2/s^3]
 P0_RATE_STD = (200.0, 200.0, 200.0, 200.0, 1.0)  # [px/s x4, rad/s]
 GATE_CHI2 = CHI2_5DOF[0.999]  # accepts 99.9 % of observations whose noise is as modelled
 REINIT_AFTER_REJECTIONS = 5  # consecutive gated-out observations after which to re-initialise
+# O_w and O_h are measured worse as the pad grows past the view: ``default`` scenario, seed 71,
+# at 0.3 m with the pad 680-860 px wide (past every image edge), O_w grew 34 px in one frame
+# where the descent had made 18-20 before and after; with R's 0.5 px alone the gate rejected 4
+# frames in a row and the track coasted at the landing decision. Their std is therefore
+# sqrt(R + (SIZE_STD_FRAC * size)^2): 1.2 px for a 60 px pad at 3.5 m, 14 px at 700 px.
+SIZE_STD_FRAC = 0.02
 
 
 @dataclass(frozen=True)
@@ -68,6 +74,8 @@ class TrackParams:
         reinit_after_rejections: the n-th consecutive observation beyond the gate re-initialises
             the track instead of being dropped (the pad really moved, e.g. re-acquired
             elsewhere, or the filter diverged); 1 re-initialises on every rejection.
+        size_std_frac: a further std of O_w and O_h proportional to the observed size (adds
+            ``(size_std_frac * O)^2`` to their R) [1].
     """
 
     q_accel: np.ndarray = field(default_factory=lambda: np.array(Q_ACCEL))
@@ -79,6 +87,7 @@ class TrackParams:
     lost_after_s: float = 1.0
     gate_chi2: float | None = GATE_CHI2
     reinit_after_rejections: int = REINIT_AFTER_REJECTIONS
+    size_std_frac: float = SIZE_STD_FRAC
 
     def __post_init__(self) -> None:
         for name, shape in (("q_accel", (DIM_Z,)), ("R", (DIM_Z, DIM_Z)),
@@ -213,7 +222,8 @@ class PadTrack:
             self._x, self._P = kalman.predict(self._x, self._P, kalman.transition(dt_s),
                                               self._process_noise(dt_s))
             if z is not None:
-                r = kalman.update(self._x, self._P, z, kalman.H, p.R, kalman.wrap_theta_residual)
+                r = kalman.update(self._x, self._P, z, kalman.H, self._observation_noise(z),
+                                  kalman.wrap_theta_residual)
                 mahalanobis = r.mahalanobis
                 if p.gate_chi2 is None or r.mahalanobis**2 <= p.gate_chi2:
                     self._x, self._P = r.x, r.P
@@ -244,6 +254,16 @@ class PadTrack:
         self._active = True
         self._rejections = 0
         self._last_valid_stamp_s = stamp_s
+
+    def _observation_noise(self, z: np.ndarray) -> np.ndarray:
+        """R for this observation: R plus the size-proportional part of O_w, O_h."""
+        frac = self.params.size_std_frac
+        if frac <= 0.0:
+            return self.params.R
+        R = self.params.R.copy()  # noqa: N806
+        R[2, 2] += (frac * z[2]) ** 2
+        R[3, 3] += (frac * z[3]) ** 2
+        return R
 
     def _process_noise(self, dt_s: float) -> np.ndarray:
         """Q for a step of ``dt_s`` (white-noise acceleration)."""
