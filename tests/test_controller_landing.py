@@ -4,6 +4,7 @@ and a kinematic closed loop that loses the pad and lands anyway."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -397,13 +398,16 @@ def fold(a: float) -> float:
 def fly(cfg: LandingConfig, height_m: float, offset_px: tuple[float, float],
         duration_s: float, square: bool, pad_yaw_rad: float = 0.3, noise_px: float = 0.5,
         seed: int = 7, hidden_s: tuple[float, float] | None = None, coast_s: float = 1.0,
+        bias_ne_mps: Callable[[float], tuple[float, float]] = lambda t_s: (0.0, 0.0),
         ) -> tuple[list[tuple], LandingController]:
     """Pad at the NED origin, vehicle placed so the pad shows ``offset_px`` from the centre.
 
     Camera: pinhole, default mounting, straight down. Vehicle: NED velocity follows the body
     command (rotated by yaw) with a first-order lag; yaw rate and vz likewise; the command from
     frame k acts from frame k+1 (one frame of delay). While ``hidden_s`` the tracker's stand-in
-    reports its last estimate as ``coasting`` for ``coast_s``, then ``lost``.
+    reports its last estimate as ``coasting`` for ``coast_s``, then ``lost``. ``bias_ne_mps(t)``:
+    the autopilot's velocity estimate is the truth plus this, and it flies the estimate to the
+    command (so truly the command minus the bias); telemetry reports the estimate.
     Returns rows (t, e_x, e_y, theta, h, mode, phase, vz, status) and the controller.
     """
     rng = np.random.default_rng(seed)
@@ -432,7 +436,9 @@ def fly(cfg: LandingConfig, height_m: float, offset_px: tuple[float, float],
                 "x_c_px", "y_c_px", "width_px", "height_px", "theta_rad")], W_PX, H_PX, K)
         else:
             last = tr
-        veh = VehicleInput(t_ns, h, True, yaw_rad=psi, north_m=pos[0], east_m=pos[1])
+        bias = np.asarray(bias_ne_mps(t_s))
+        veh = VehicleInput(t_ns, h, True, yaw_rad=psi, north_m=pos[0], east_m=pos[1],
+                           north_mps=vel[0] + bias[0], east_mps=vel[1] + bias[1])
         cmd = ctrl.update(FRAME_S if k else 0.0, LandingInputs(t_ns, tr, veh))
         out.append((t_s, W_PX / 2 - tr.x_c_px, H_PX / 2 - tr.y_c_px, tr.theta_rad, h, cmd.mode,
                     cmd.phase, cmd.vz_body_mps, tr.status))
@@ -444,7 +450,7 @@ def fly(cfg: LandingConfig, height_m: float, offset_px: tuple[float, float],
                 c, s = math.cos(psi), math.sin(psi)
                 v_cmd = np.array([c * active.vx_body_mps - s * active.vy_body_mps,
                                   s * active.vx_body_mps + c * active.vy_body_mps])
-                vel += (v_cmd - vel) * dt / LAG_S
+                vel += (v_cmd - bias - vel) * dt / LAG_S
                 vz += (active.vz_body_mps - vz) * dt / LAG_S
                 yaw_rate += (active.yaw_rate_radps - yaw_rate) * dt / LAG_S
             pos += vel * dt
@@ -534,3 +540,35 @@ def test_touchdown_in_offboard_descends_after_the_landing_condition_until_disarm
     clock = Clock(c)
     clock.step(height_m=0.8, size_px=250)
     assert clock.step(height_m=0.18, size_px=600).mode is SetpointMode.LAND
+
+
+def test_the_velocity_observer_holds_the_pad_against_an_autopilot_velocity_error() -> None:
+    """The autopilot flies its estimated velocity, off the truth by 0.2 m/s swinging over 6-8 s
+    (PX4 SIH's EKF here was off by 0.12-0.30 m/s, correlated over seconds: docs/px4.md).
+    Measured on this plant at 1.5 m (last 15 s of 30): the PID alone leaves 0.22 m mean offset,
+    with the observer (tau 0.1 s) 0.02 m."""
+    def bias(t_s: float) -> tuple[float, float]:
+        return 0.2 * math.sin(2 * math.pi * t_s / 6.0), 0.2 * math.cos(2 * math.pi * t_s / 8.0)
+
+    offsets = {}
+    for observer in (False, True):
+        cfg = config(preset=PRESETS["pid"], velocity_observer=observer,
+                     velocity_observer_tau_s=0.1)
+        log, _ = fly(cfg, 1.5, (80.0, -40.0), 30.0, square=False, bias_ne_mps=bias)
+        e = np.array([(r[1], r[2], r[4]) for r in log])[-300:]
+        offsets[observer] = float(np.mean(np.hypot(e[:, 0], e[:, 1]) * e[:, 2] / FX_PX))
+    assert offsets[False] > 0.15
+    assert offsets[True] < 0.03
+
+
+def test_with_the_observer_the_landing_condition_needs_the_vehicle_still() -> None:
+    c = LandingController(config(velocity_observer=True, land_max_speed_mps=0.05))
+    clock = Clock(c)
+    clock.step(height_m=0.8, size_px=250)
+    c.observer.rel_north_mps, c.observer.rel_east_mps = 0.2, 0.0  # moving over the pad
+    e = c.errors(track(size_px=600), 0.0, 0.0, 0.18)
+    assert not c.landing_condition(0.18, e)
+    c.observer.rel_north_mps = 0.03
+    assert c.landing_condition(0.18, e)
+    c.observer.gap()  # not measured: not known to be still
+    assert not c.landing_condition(0.18, e)

@@ -81,3 +81,17 @@ def test_zenoh_config_file_replaces_the_built_in_config(tmp_path, router: Router
             wait_alive(peer, router.vehicle, "probe", timeout_s=10)
         finally:
             token.undeclare()
+
+
+def test_the_px4_sih_controller_defaults_are_controller_settings(monkeypatch) -> None:
+    """Every key ``padland up --autopilot px4-sih`` sets names a controller setting, and takes."""
+    from services.controller.landing import Touchdown
+    from services.controller.settings import ControllerSettings
+    from services.launcher.up import PX4_SIH_CONTROLLER_DEFAULTS
+
+    for key, value in PX4_SIH_CONTROLLER_DEFAULTS.items():
+        monkeypatch.setenv(key, value)
+    cfg = ControllerSettings().landing_config()
+    assert cfg.velocity_observer is True and cfg.velocity_observer_tau_s == 0.1
+    assert cfg.touchdown is Touchdown.OFFBOARD and cfg.touchdown_descent_mps == 1.0
+    assert cfg.land_when_overfilled is False

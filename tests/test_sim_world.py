@@ -6,6 +6,7 @@ Truth comes from hand calculations on the configured numbers and from the world'
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -361,3 +362,47 @@ def test_every_scenario_flies_renders_and_tells_the_truth(name: str) -> None:
         assert gt.height_agl_m == pytest.approx(
             gt.pad_position_ned_m[2] - gt.vehicle_position_ned_m[2], abs=1e-9)
         assert gt.pad_in_view and gt.pad_visible_fraction == 1.0
+
+
+def test_estimator_velocity_bias_is_gauss_markov_and_integrates_into_the_position() -> None:
+    """``velocity_bias_mps``: stationary std sigma, autocorrelation exp(-lag / tau) (the exact
+    discretisation of a first-order Gauss-Markov process); the position estimate runs away by
+    the bias times dt; reports carry it."""
+    state = VehicleState(position_ned_m=np.array([0.0, 0.0, -3.0]),
+                         velocity_ned_mps=np.array([0.4, -0.1, 0.0]))
+    sigma, tau, dt = 0.25, 3.0, 0.05
+    cfg = EstimatorConfig(0.0, 0.0, 0.0, 0.0, 0.0, velocity_bias_mps=sigma,
+                          velocity_bias_tau_s=tau)
+    series = []
+    for seed in range(40):
+        est = Estimator(cfg, seed)
+        b = []
+        for k in range(1200):  # 60 s
+            before = est.drift_ned_m.copy()
+            est.step(k * dt, dt, state)
+            assert est.drift_ned_m - before == pytest.approx(est.velocity_bias_ned_mps * dt)
+            b.append(est.velocity_bias_ned_mps[:2].copy())
+        assert est.velocity_bias_ned_mps[2] == 0.0
+        pos, vel = est.report(60.0, state)
+        assert vel == pytest.approx(state.velocity_ned_mps + est.velocity_bias_ned_mps)
+        assert pos == pytest.approx(state.position_ned_m + est.drift_ned_m)
+        series.append(np.array(b))
+    x = np.concatenate([s[:, 0] for s in series] + [s[:, 1] for s in series])
+    assert x.std() == pytest.approx(sigma, rel=0.1)
+    lag = int(tau / dt)
+    pairs = np.concatenate([np.stack([s[:-lag, i], s[lag:, i]]) for s in series for i in (0, 1)],
+                           axis=1)
+    assert np.corrcoef(pairs)[0, 1] == pytest.approx(math.exp(-1.0), abs=0.08)
+
+
+def test_with_a_velocity_bias_the_autopilot_flies_the_command_minus_the_bias() -> None:
+    world = _airborne("ideal", {"estimator.velocity_bias_mps": 0.2})
+    est = world.px4.estimator
+    _offboard(world)
+    est.velocity_bias_ned_mps[:] = (0.15, -0.1, 0.0)
+    est.config = dataclasses.replace(est.config, velocity_bias_tau_s=1e9)  # hold it still
+    for _ in range(60):  # 3 s of a zero-velocity setpoint, re-sent every frame
+        _setpoint(world, round(world.time_s * 1000))
+        world.advance_to(world.time_s + PERIOD_S)
+    # The autopilot believes it stands still; truly it moves at minus the bias.
+    assert world.state.velocity_ned_mps[:2] == pytest.approx([-0.15, 0.1], abs=0.01)

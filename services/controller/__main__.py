@@ -48,7 +48,8 @@ def vehicle_input(telemetry: Telemetry | None) -> VehicleInput | None:
     return VehicleInput(t.header.stamp_ns, t.height_agl_m, t.phase is GatewayPhase.OFFBOARD,
                         roll_rad=t.roll_rad, pitch_rad=t.pitch_rad, yaw_rad=t.yaw_rad,
                         north_m=t.position_ned_m[0], east_m=t.position_ned_m[1],
-                        rangefinder_m=t.rangefinder_m)
+                        rangefinder_m=t.rangefinder_m, north_mps=t.velocity_ned_mps[0],
+                        east_mps=t.velocity_ned_mps[1])
 
 
 def run(session: zenoh.Session, bus_settings: BusSettings, settings: ControllerSettings,

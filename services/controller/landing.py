@@ -68,6 +68,7 @@ from schemas.angles import fold_angle
 from services.controller.pid import Pid
 from services.controller.presets import GainPreset
 from services.controller.tilt import AttitudeHistory, Intrinsics, level_measurement, mounting_matrix
+from services.controller.velocity_observer import VelocityObserver
 
 NS_PER_S = 1e9
 AXES: dict[str, tuple[float, float]] = {  # body (forward, right) unit vector of each name
@@ -127,6 +128,11 @@ def mounting(image_x_axis: str, image_y_axis: str) -> tuple[tuple[float, float],
     return a_x, a_y, cross
 
 
+# Phases whose velocities are relative to the pad: the observer's correction is added there.
+OBSERVED_PHASES = (LandingPhase.APPROACH, LandingPhase.DESCEND, LandingPhase.FINAL,
+                   LandingPhase.COAST, LandingPhase.LANDED)
+
+
 @dataclass(frozen=True)
 class LandingConfig:
     """Everything the landing logic needs, in plain numbers (built from the settings).
@@ -174,6 +180,13 @@ class LandingConfig:
     land_overfill_error_px: float = 40.0
     touchdown: Touchdown = Touchdown.AUTOPILOT  # after the landing condition (LANDED)
     touchdown_descent_mps: float = 0.5  # [m/s] touchdown OFFBOARD's descent
+    # Add the autopilot's velocity error over the pad, seen in the image, to the setpoints
+    # (:mod:`.velocity_observer`); needs intrinsics and the telemetry's velocity.
+    velocity_observer: bool = False
+    velocity_observer_tau_s: float = 1.0
+    velocity_observer_max_mps: float = 0.5
+    # with the observer: the landing condition also needs the vehicle this still over the pad
+    land_max_speed_mps: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -205,6 +218,8 @@ class VehicleInput:
     north_m: float = 0.0
     east_m: float = 0.0
     rangefinder_m: float | None = None
+    north_mps: float | None = None  # the autopilot's estimated velocity
+    east_mps: float | None = None
 
 
 @dataclass(frozen=True)
@@ -277,6 +292,8 @@ class LandingController:
         self.pid_y = Pid(p.y, -p.max_xy_speed_mps, p.max_xy_speed_mps)
         self.pid_theta = Pid(p.yaw, -p.max_yaw_rate_radps, p.max_yaw_rate_radps)
         self.attitudes = AttitudeHistory(config.attitude_history_s)
+        self.observer = VelocityObserver(config.velocity_observer_tau_s,
+                                         config.velocity_observer_max_mps)
         self.phase = LandingPhase.IDLE
         self.phase_reason = "not started"
         self.transitions: list[tuple[int, LandingPhase, str]] = []  # (now_ns, phase, reason)
@@ -306,6 +323,7 @@ class LandingController:
         self._pad_ne_m = None
         self._search_target_m = None
         self._clipped_last = False
+        self.observer.reset()
         self._go(LandingPhase.SEARCH, "activated: vehicle in offboard")
 
     def on_deactivate(self, reason: str) -> None:
@@ -396,6 +414,10 @@ class LandingController:
             tolerance_px = c.land_max_error_px
         else:
             return False
+        if c.velocity_observer and c.land_max_speed_mps > 0:
+            speed = self.observer.relative_speed_mps()
+            if speed is None or speed > c.land_max_speed_mps:
+                return False
         return self.centred(e, tolerance_px) and self.aligned(e, c.land_max_heading_error_rad)
 
     def off_centre_too_long(self) -> bool:
@@ -518,6 +540,9 @@ class LandingController:
             self._remember_pad(vehicle, track, e, height_m)
             visible = self.visible_fraction(track)
             self._clipped_last = visible < 1.0
+            self._observe_velocity(vehicle, track, e, height_m)
+        else:
+            self.observer.gap()
         ctx = _Step(inputs, vehicle, track, tracking, e, height_m, source, dt_s, visible)
 
         self._transition(ctx)
@@ -681,21 +706,43 @@ class LandingController:
                              height_target_m=target if target is not None else s.height_m)
 
     # -- the last known pad -------------------------------------------------------------------
-    def _remember_pad(self, vehicle: VehicleInput, track: TrackInput, e: Errors,
-                      height_m: float) -> None:
-        """The pad's (north, east) from this tracking state (needs intrinsics)."""
+    def _pad_offset_ne_m(self, vehicle: VehicleInput, track: TrackInput, e: Errors,
+                         height_m: float) -> tuple[float, float] | None:
+        """The pad's (north, east) offset from the vehicle for this state (needs intrinsics)."""
         k = track.intrinsics
         if k is None:
-            return
+            return None
         # level camera offset of the pad [m]: image (x, y) = -(e_x, e_y) * h / f
         cam_x, cam_y = -e.e_x_px * height_m / k.fx_px, -e.e_y_px * height_m / k.fy_px
         fwd = self._a_x[0] * cam_x + self._a_y[0] * cam_y
         right = self._a_x[1] * cam_x + self._a_y[1] * cam_y
+        if not (math.isfinite(fwd) and math.isfinite(right)) or abs(fwd) + abs(right) >= (
+                MAX_OFFSET_M):
+            return None
         cy, sy = math.cos(vehicle.yaw_rad), math.sin(vehicle.yaw_rad)
-        north = vehicle.north_m + cy * fwd - sy * right
-        east = vehicle.east_m + sy * fwd + cy * right
-        if math.isfinite(north) and math.isfinite(east) and abs(fwd) + abs(right) < MAX_OFFSET_M:
+        return cy * fwd - sy * right, sy * fwd + cy * right
+
+    def _remember_pad(self, vehicle: VehicleInput, track: TrackInput, e: Errors,
+                      height_m: float) -> None:
+        """The pad's (north, east) from this tracking state (needs intrinsics)."""
+        offset = self._pad_offset_ne_m(vehicle, track, e, height_m)
+        if offset is None:
+            return
+        north, east = vehicle.north_m + offset[0], vehicle.east_m + offset[1]
+        if math.isfinite(north) and math.isfinite(east):
             self._pad_ne_m = (north, east)
+
+    def _observe_velocity(self, vehicle: VehicleInput, track: TrackInput, e: Errors,
+                          height_m: float) -> None:
+        """Feed the velocity observer one tracked frame (when it is configured)."""
+        if not self.config.velocity_observer or vehicle.north_mps is None \
+                or vehicle.east_mps is None:
+            return
+        offset = self._pad_offset_ne_m(vehicle, track, e, height_m)
+        if offset is None:
+            self.observer.gap()
+            return
+        self.observer.update(track.stamp_ns, offset, (vehicle.north_mps, vehicle.east_mps))
 
     def _pad_body_m(self, vehicle: VehicleInput) -> tuple[float, float] | None:
         """The last known pad relative to the vehicle now, body (forward, right) [m]."""
@@ -757,6 +804,11 @@ class LandingController:
         if mode in (SetpointMode.HOLD, SetpointMode.LAND, SetpointMode.RTL):
             cmd = replace(cmd, vx_body_mps=0.0, vy_body_mps=0.0, vz_body_mps=0.0,
                           yaw_rate_radps=0.0)
+        elif self.config.velocity_observer and self.phase in OBSERVED_PHASES:
+            c_fwd, c_right = self.observer.body_mps(s.vehicle.yaw_rad)
+            limit = self.config.preset.max_xy_speed_mps
+            cmd = replace(cmd, vx_body_mps=_clamp(cmd.vx_body_mps + c_fwd, limit),
+                          vy_body_mps=_clamp(cmd.vy_body_mps + c_right, limit))
         return cmd
 
     def _track_word(self, s: _Step) -> str:

@@ -115,6 +115,10 @@ class ControllerSettings(ServiceSettings):
     land_overfill_error_px: float = Field(default=40.0, ge=0.0, le=1000.0)  # ... if centred
     touchdown: Touchdown = Touchdown.AUTOPILOT  # after the landing condition: LAND or OFFBOARD
     touchdown_descent_mps: float = Field(default=0.5, gt=0.0, le=3.0)
+    velocity_observer: bool = False  # add the image-measured velocity error to the setpoints
+    velocity_observer_tau_s: float = Field(default=1.0, gt=0.0, le=60.0)
+    velocity_observer_max_mps: float = Field(default=0.5, ge=0.0, le=5.0)
+    land_max_speed_mps: float = Field(default=0.05, ge=0.0, le=5.0)  # with the observer
 
     @model_validator(mode="after")
     def _axes_perpendicular(self) -> ControllerSettings:

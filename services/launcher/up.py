@@ -87,6 +87,20 @@ BACKOFF_FIRST_S = 0.5  # [s] wall time before the first restart of a service
 BACKOFF_MAX_S = 8.0  # [s] the back-off doubles per restart up to this
 
 
+# Against a real PX4 SIH (unless set in the environment): the controller settings measured best
+# there (docs/px4.md). PX4 flies its estimated velocity, off SIH's truth by 0.12-0.30 m/s for
+# seconds; the velocity observer cancels that over the pad, the touchdown stays in OFFBOARD
+# (AUTO.LAND would fly the drifting estimate), and a pad lost after it overfilled the view is
+# searched for again instead of landed on blind. OFFBOARD landings, 5 runs: 0.39-6.7 cm.
+PX4_SIH_CONTROLLER_DEFAULTS = {
+    "PADLAND_CONTROLLER_VELOCITY_OBSERVER": "true",
+    "PADLAND_CONTROLLER_VELOCITY_OBSERVER_TAU_S": "0.1",
+    "PADLAND_CONTROLLER_TOUCHDOWN": "offboard",
+    "PADLAND_CONTROLLER_TOUCHDOWN_DESCENT_MPS": "1.0",
+    "PADLAND_CONTROLLER_LAND_WHEN_OVERFILLED": "false",
+}
+
+
 @dataclass
 class UpOptions:
     """What ``padland up`` was asked to do."""
@@ -486,6 +500,9 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
     px4 = pick_px4_instance(opts) if opts.autopilot == "px4-sih" else None
     if px4 is not None:
         variables["PADLAND_GATEWAY_MAVLINK_CONNECTION"] = f"udpin:127.0.0.1:{14540 + px4}"
+        for key, value in PX4_SIH_CONTROLLER_DEFAULTS.items():
+            if key not in os.environ and key not in opts.extra_env:
+                opts.extra_env[key] = value
         opts.extra_env.update(
             PADLAND_SIM_POSE_SOURCE="px4_sih", PADLAND_SIM_LOCKSTEP="false",
             PADLAND_SIM_HIL_STATE_CONNECTION=f"udpin:127.0.0.1:{19410 + px4}",

@@ -394,7 +394,10 @@ class Px4StandIn:
             now = self.time_s + i * h
             self._apply_due_setpoints(now)
             self._update_mode(now)
-            self.dynamics.step(h, self._command())
+            cmd = self._command()
+            if self.estimator is not None:
+                cmd = self.estimator.true_command(cmd, self.dynamics.state.yaw_rad)
+            self.dynamics.step(h, cmd)
             if self.estimator is not None:
                 self.estimator.step(now + h, h, self.dynamics.state)
         self.time_s = t_s

@@ -260,6 +260,11 @@ class EstimatorConfig:
         drift_xy_m_per_sqrt_s: horizontal random-walk drift of the estimate [m/sqrt(s)]; the
             autopilot holds (LOITER, AUTO.LAND) the drifting estimate.
         drift_z_m_per_sqrt_s: vertical random-walk drift [m/sqrt(s)].
+        velocity_bias_mps: standard deviation of a horizontal velocity error of the estimate, a
+            first-order Gauss-Markov process per axis [m/s]. The autopilot flies its estimated
+            velocity, so the true velocity is the setpoint minus this error, in every mode, and
+            the estimated position runs away from the truth with it.
+        velocity_bias_tau_s: its correlation time [s].
     """
 
     latency_s: float = 0.05
@@ -267,6 +272,8 @@ class EstimatorConfig:
     velocity_noise_mps: float = 0.03
     drift_xy_m_per_sqrt_s: float = 0.02
     drift_z_m_per_sqrt_s: float = 0.01
+    velocity_bias_mps: float = 0.0
+    velocity_bias_tau_s: float = 3.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -274,6 +281,7 @@ class EstimatorConfig:
             _check(math.isfinite(value) and value >= 0, f"estimator.{f.name} must be >= 0, "
                    f"got {value!r}")
         _check(self.latency_s <= 2.0, "estimator.latency_s must be <= 2")
+        _check(self.velocity_bias_tau_s > 0, "estimator.velocity_bias_tau_s must be > 0")
 
 
 @dataclass(frozen=True)
@@ -388,6 +396,11 @@ SCENARIOS: dict[str, Scenario] = {
     "far-start": Scenario(name="far-start", start=StartConfig(offset_min_m=4.0,
                                                               offset_max_m=6.5)),
     "elevated-pad": Scenario(name="elevated-pad", pad=PadConfig(elevation_m=0.8)),
+    # PX4 SIH's EKF as recorded here (two OFFBOARD landings, LOCAL_POSITION_NED against SIH's
+    # true state): horizontal velocity error 0.12-0.30 m/s std per axis, autocorrelation 0.8 at
+    # 1-2 s and 0.3-0.5 at 4 s; position error 0.08-0.18 m std.
+    "sih-estimator": Scenario(name="sih-estimator", estimator=EstimatorConfig(
+        velocity_bias_mps=0.25, velocity_bias_tau_s=3.0)),
 }
 """The named scenarios: ``ideal`` (the old sim), ``default`` (realistic), and harder ones."""
 

@@ -10,6 +10,10 @@ LOCAL_POSITION_NED reports the estimate of ``latency_s`` ago plus white noise
 (``position_noise_m``, ``velocity_noise_mps`` per axis), :meth:`Estimator.report`.
 Defaults (a GNSS-aided EKF, see :class:`services.sim.scenario.EstimatorConfig`): 50 ms, 2 cm,
 3 cm/s, 2 cm/sqrt(s) horizontal drift (about 15 cm after a minute), 1 cm/sqrt(s) vertical.
+Optionally (``velocity_bias_mps``, the ``sih-estimator`` scenario) a horizontal velocity error,
+first-order Gauss-Markov: the estimate's velocity is truth + bias, its position integrates the
+bias, and the autopilot, flying its estimate, truly flies the command minus the bias
+(:meth:`Estimator.true_command`).
 
 Rangefinder: the distance from the vehicle along its body down axis to the first surface (the
 pad's platform if the ray hits it, else the ground), plus white noise ``noise_m``; readings
@@ -20,6 +24,7 @@ signal_quality 1).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -27,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from services.sim.dynamics import VehicleState, rotation_ned_from_body
+from services.sim.dynamics import VehicleState, VelocityCommand, rotation_ned_from_body
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -50,6 +55,10 @@ class Estimator:
         self._sigma_rw = np.array([config.drift_xy_m_per_sqrt_s, config.drift_xy_m_per_sqrt_s,
                                    config.drift_z_m_per_sqrt_s])
         self._drifts = bool(np.any(self._sigma_rw > 0))
+        self.velocity_bias_ned_mps = np.zeros(3)  # horizontal only: z stays 0
+        self._biased = config.velocity_bias_mps > 0
+        if self._biased:  # start in the process's steady state
+            self.velocity_bias_ned_mps[:2] = config.velocity_bias_mps * self._rng.standard_normal(2)
         self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
 
     @property
@@ -63,11 +72,33 @@ class Estimator:
         if self._drifts and dt_s > 0:
             self.drift_ned_m = self.drift_ned_m + self._sigma_rw * math.sqrt(dt_s) \
                 * self._rng.standard_normal(3)
+        if self._biased and dt_s > 0:
+            # Gauss-Markov: exact discretisation, stationary std velocity_bias_mps
+            c = self.config
+            a = math.exp(-dt_s / c.velocity_bias_tau_s)
+            b = self.velocity_bias_ned_mps
+            b[:2] = a * b[:2] + c.velocity_bias_mps * math.sqrt(1.0 - a * a) \
+                * self._rng.standard_normal(2)
+            self.drift_ned_m = self.drift_ned_m + b * dt_s
         if self.config.latency_s > 0:
             self._history.append((t_s, state.position_ned_m + self.drift_ned_m,
-                                  state.velocity_ned_mps.copy()))
+                                  state.velocity_ned_mps + self.velocity_bias_ned_mps))
             while len(self._history) > 1 and self._history[1][0] <= t_s - self.config.latency_s:
                 self._history.popleft()
+
+    def true_command(self, cmd: VelocityCommand, yaw_rad: float) -> VelocityCommand:
+        """What the vehicle truly flies when the autopilot tracks ``cmd`` on its estimate.
+
+        The autopilot drives its estimated velocity (truth + bias) to the command, so the true
+        velocity it reaches is the command minus the bias.
+        """
+        if not self._biased:
+            return cmd
+        b_n, b_e = float(self.velocity_bias_ned_mps[0]), float(self.velocity_bias_ned_mps[1])
+        if cmd.body:  # forward/right: the bias rotated by -yaw
+            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+            b_n, b_e = c * b_n + s * b_e, -s * b_n + c * b_e
+        return dataclasses.replace(cmd, vx_mps=cmd.vx_mps - b_n, vy_mps=cmd.vy_mps - b_e)
 
     def nav_position_ned_m(self, state: VehicleState) -> np.ndarray:
         """The position the autopilot believes it is at (truth + drift), a new array."""
@@ -84,7 +115,8 @@ class Estimator:
                     break
                 pos, vel = rec_pos, rec_vel
         else:
-            pos, vel = self.nav_position_ned_m(state), state.velocity_ned_mps
+            pos, vel = self.nav_position_ned_m(state), state.velocity_ned_mps \
+                + self.velocity_bias_ned_mps
         pos = pos + c.position_noise_m * self._rng.standard_normal(3) if c.position_noise_m \
             else pos.copy()
         vel = vel + c.velocity_noise_mps * self._rng.standard_normal(3) if c.velocity_noise_mps \
