@@ -361,7 +361,12 @@ def test_every_scenario_flies_renders_and_tells_the_truth(name: str) -> None:
         # Height above the pad (the platform when elevated; the ground is the pad's plane else).
         assert gt.height_agl_m == pytest.approx(
             gt.pad_position_ned_m[2] - gt.vehicle_position_ned_m[2], abs=1e-9)
-        assert gt.pad_in_view and gt.pad_visible_fraction == 1.0
+        if SCENARIOS[name].estimator.velocity_bias_mps == 0.0:
+            assert gt.pad_in_view and gt.pad_visible_fraction == 1.0
+        else:  # LOITER holds a wandering estimate: the pad may have left the view
+            corners = np.asarray(gt.pad_corners_px)
+            assert gt.pad_in_view == bool(np.all((corners >= 0) & (corners <= (
+                cam.width_px, cam.height_px))))
 
 
 def test_estimator_velocity_bias_is_gauss_markov_and_integrates_into_the_position() -> None:
