@@ -279,7 +279,7 @@ def test_offboard_lands_real_px4_sih_near_the_centre(tmp_path: Path) -> None:
         cwd=REPO, env=env, capture_output=True, text=True, timeout=420)
     data = json.loads(summary.read_text())
     assert data["landed"] is True, proc.stdout
-    # Measured here, 6 runs: 4.0, 1.8, 0.97, 0.39, 6.7 cm and, in a full suite run, 15.3 cm
+    # Measured here, 7 runs: 4.0, 1.8, 0.97, 0.39, 6.7, 0.9 cm and, in a full suite run, 15.3 cm
     # (without these settings 0.15-0.33 m: PX4's velocity estimate is off by 0.12-0.30 m/s,
     # docs/px4.md). The issue's 10 cm is not met every time; this bound catches a regression
     # to those.
