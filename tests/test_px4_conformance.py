@@ -239,21 +239,26 @@ def test_stand_in_answers_the_script_as_px4_does(services, px4_record) -> None:
     assert differing == {}, differing
 
 
-def test_landing_target_lands_real_px4_sih(tmp_path: Path) -> None:
-    """``padland up --autopilot px4-sih`` with LANDING_TARGET: PX4's own precision land."""
+def up_px4_sih(tmp_path: Path, env: dict[str, str]) -> dict:
+    """Run ``padland up --autopilot px4-sih`` with ``env``; its summary, once it landed."""
     import json
     import sys
 
     from tests.conftest import REPO
 
     summary = tmp_path / "summary.json"
-    env = {**os.environ, "PADLAND_GATEWAY_LANDING_MODE": "landing_target"}
     proc = subprocess.run(
         [sys.executable, "-m", "services.cli", "up", "--autopilot", "px4-sih", "--px4-launcher",
          LAUNCHER, "--summary", str(summary), "--log-dir", str(tmp_path / "logs")],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=420)
     data = json.loads(summary.read_text())
     assert data["landed"] is True, proc.stdout
+    return data
+
+
+def test_landing_target_lands_real_px4_sih(tmp_path: Path) -> None:
+    """``padland up --autopilot px4-sih`` with LANDING_TARGET: PX4's own precision land."""
+    data = up_px4_sih(tmp_path, {**os.environ, "PADLAND_GATEWAY_LANDING_MODE": "landing_target"})
     # PX4 SIH's precision land ended 0.13, 0.23, 0.40, 0.43, 0.43 and (in a full suite run)
     # 0.71 m from the pad here (0.53-0.68 m before the target took the rangefinder's height;
     # docs/px4.md): PX4 flies its own estimate, whose velocity is off by 0.12-0.30 m/s. This
@@ -265,20 +270,10 @@ def test_landing_target_lands_real_px4_sih(tmp_path: Path) -> None:
 def test_offboard_lands_real_px4_sih_near_the_centre(tmp_path: Path) -> None:
     """``padland up --autopilot px4-sih`` in OFFBOARD, with the settings it uses against PX4 SIH
     (the velocity observer, the touchdown in OFFBOARD: ``PX4_SIH_CONTROLLER_DEFAULTS``)."""
-    import json
-    import sys
-
     from services.launcher.up import PX4_SIH_CONTROLLER_DEFAULTS
-    from tests.conftest import REPO
 
-    summary = tmp_path / "summary.json"
-    env = {k: v for k, v in os.environ.items() if k not in PX4_SIH_CONTROLLER_DEFAULTS}
-    proc = subprocess.run(
-        [sys.executable, "-m", "services.cli", "up", "--autopilot", "px4-sih", "--px4-launcher",
-         LAUNCHER, "--summary", str(summary), "--log-dir", str(tmp_path / "logs")],
-        cwd=REPO, env=env, capture_output=True, text=True, timeout=420)
-    data = json.loads(summary.read_text())
-    assert data["landed"] is True, proc.stdout
+    data = up_px4_sih(tmp_path, {k: v for k, v in os.environ.items()
+                                 if k not in PX4_SIH_CONTROLLER_DEFAULTS})
     # Measured here, 7 runs: 4.0, 1.8, 0.97, 0.39, 6.7, 0.9 cm and, in a full suite run, 15.3 cm
     # (without these settings 0.15-0.33 m: PX4's velocity estimate is off by 0.12-0.30 m/s,
     # docs/px4.md). The issue's 10 cm is not met every time; this bound catches a regression

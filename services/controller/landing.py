@@ -537,10 +537,11 @@ class LandingController:
                                                 and self.state_fresh(inputs)) else None
         visible = 1.0
         if tracking and e is not None and track is not None:
-            self._remember_pad(vehicle, track, e, height_m)
+            offset = self._pad_offset_ne_m(vehicle, track, e, height_m)
+            self._remember_pad(vehicle, offset)
             visible = self.visible_fraction(track)
             self._clipped_last = visible < 1.0
-            self._observe_velocity(vehicle, track, e, height_m)
+            self._observe_velocity(vehicle, track, offset)
         else:
             self.observer.gap()
         ctx = _Step(inputs, vehicle, track, tracking, e, height_m, source, dt_s, visible)
@@ -722,23 +723,20 @@ class LandingController:
         cy, sy = math.cos(vehicle.yaw_rad), math.sin(vehicle.yaw_rad)
         return cy * fwd - sy * right, sy * fwd + cy * right
 
-    def _remember_pad(self, vehicle: VehicleInput, track: TrackInput, e: Errors,
-                      height_m: float) -> None:
-        """The pad's (north, east) from this tracking state (needs intrinsics)."""
-        offset = self._pad_offset_ne_m(vehicle, track, e, height_m)
+    def _remember_pad(self, vehicle: VehicleInput, offset: tuple[float, float] | None) -> None:
+        """The pad's (north, east) from this tracking state's offset (None: not known)."""
         if offset is None:
             return
         north, east = vehicle.north_m + offset[0], vehicle.east_m + offset[1]
         if math.isfinite(north) and math.isfinite(east):
             self._pad_ne_m = (north, east)
 
-    def _observe_velocity(self, vehicle: VehicleInput, track: TrackInput, e: Errors,
-                          height_m: float) -> None:
+    def _observe_velocity(self, vehicle: VehicleInput, track: TrackInput,
+                          offset: tuple[float, float] | None) -> None:
         """Feed the velocity observer one tracked frame (when it is configured)."""
         if not self.config.velocity_observer or vehicle.north_mps is None \
                 or vehicle.east_mps is None:
             return
-        offset = self._pad_offset_ne_m(vehicle, track, e, height_m)
         if offset is None:
             self.observer.gap()
             return
