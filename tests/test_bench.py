@@ -28,6 +28,10 @@ def test_quick_bench_writes_bench_json(tmp_path):
     lat = on_disk["latency_ms"]
     assert lat["count"] > 0 and 0.0 < lat["p50"] <= lat["p99"]
     assert set(on_disk["per_hop_ms"]) == set(HOPS)
+    # The real-time run really ran at the benchmark's camera rate (it once ran at the default
+    # 20 FPS while claiming 30: the setting it used had moved into the scenario). Frames the
+    # default scenario drops (drop_probability) lower the observed rate by a few per cent.
+    assert on_disk["observed_frame_rate_hz"] == pytest.approx(on_disk["camera_rate_hz"], rel=0.1)
     hops = on_disk["per_hop_ms"]
     assert all(v is not None and v >= 0.0 for v in hops.values())
     # The hops add up to at most the end-to-end latency's median (each is a p50 of a part).

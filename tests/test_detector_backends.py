@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import threading
 
 import cv2
 import numpy as np
@@ -29,6 +30,7 @@ from services.detector.backends import (
     make_backend,
     prior_from_state,
 )
+from services.detector.background import BackgroundAcquisition
 from services.detector.geometry import observation_from_corners
 from services.sim.camera_model import Renderer, pad_corners_px
 from services.sim.padgen import make_fiducial_pad, make_paper_pad
@@ -342,3 +344,75 @@ def test_auto_searches_every_nth_frame_once_lost_and_finds_the_pad_within_n(pads
     assert auto.detect(empty).reason.startswith("lost for")
     auto.reset()
     assert not auto.detect(empty).reason.startswith("lost for")
+
+
+def gated(background: BackgroundAcquisition) -> threading.Event:
+    """Hold every acquisition of ``background`` (the real one) until the event is set."""
+    release = threading.Event()
+    acquire = background.backend.acquire
+
+    def held(*args):
+        release.wait(timeout=60)
+        return acquire(*args)
+    background.backend.acquire = held  # type: ignore[method-assign]
+    return release
+
+
+@pytest.mark.parametrize("kind", ["default", "paper"])
+def test_background_acquisition_answers_at_once_then_tracks_from_the_acquired_pose(
+        pads, renderers, kind):
+    """No frame waits for an acquisition; the one found is tracked from on the next frame.
+
+    Truth: the renderer's corners of the frame after the acquisition's (the pad has moved).
+    """
+    background = BackgroundAcquisition(make_backend("auto", pads[kind]))
+    release = gated(background)
+    try:
+        first, _ = shot(renderers[kind], 3.5, 0.7)
+        # Answered while the acquisition is held: this call did not wait for it.
+        det = background.detect(first)
+        assert not det.valid and det.reason == "acquiring in the background"
+        second, _ = shot(renderers[kind], 3.5, 0.72, pad_ne_m=(0.02, 0.0))
+        det = background.detect(second)
+        assert not det.valid and det.reason == "acquisition running"
+        assert background.searches == 1
+        release.set()
+        background.wait_idle(timeout_s=60)
+        third, truth = shot(renderers[kind], 3.5, 0.74, pad_ne_m=(0.04, -0.02))
+        det = background.detect(third)
+        assert det.valid and det.backend == "auto/direct", det.reason
+        tol = CORNER_TOL_PX["auto"] + (PAPER_EXTRA_TOL_PX if kind == "paper" else 0.0)
+        assert corner_error(det.corners_px, truth, SYMMETRIC_TURNS[kind])[0] <= tol
+        assert (background.searches, background.adopted) == (1, 1)
+    finally:
+        release.set()
+        background.close()
+
+
+def test_background_acquisition_throttles_searches_once_lost(pads, renderers):
+    """After ``lost_search_after`` misses, one search per ``lost_search_period`` frames.
+
+    Truth: counted by hand from the parameters; the pad-free frames can never be found.
+    """
+    params = BackendParams()
+    after, period = params.lost_search_after, params.lost_search_period
+    empty = pad_free_frames(pads["default"], 3)[2]
+    background = BackgroundAcquisition(make_backend("auto", pads["default"], params))
+    try:
+        image, _ = shot(renderers["default"], 3.5, 0.7)
+        background.detect(image)
+        background.wait_idle(timeout_s=60)
+        assert background.detect(image).valid  # tracked from the acquisition
+        reasons = []
+        for _ in range(after + 3 * period):
+            reasons.append(background.detect(empty).reason)
+            background.wait_idle(timeout_s=60)  # each search ends before the next frame
+        # The first frame of the loss is the ECC miss, and searches; so does every miss
+        # until `after` misses, then every `period`-th frame.
+        assert background.searches == 1 + after + 3
+        assert sum("acquiring in the background" in r for r in reasons) == after + 3
+        assert reasons[0].startswith("ECC")
+        assert all(r.startswith("lost: searching every") for r in reasons[after:after + period - 1])
+        assert background.adopted == 1
+    finally:
+        background.close()

@@ -10,7 +10,16 @@ import time
 import numpy as np
 import pytest
 
-from schemas import CameraIntrinsics, Frame, Header, Observation, TrackState, TrackStatus, keys
+from schemas import (
+    CameraIntrinsics,
+    Frame,
+    Header,
+    Observation,
+    ServiceStatus,
+    TrackState,
+    TrackStatus,
+    keys,
+)
 from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.detector.__main__ import prior_for
 from services.sim.camera_model import Renderer, pad_corners_px
@@ -48,8 +57,10 @@ def test_prior_for_uses_only_fresh_tracking_states() -> None:
 def test_auto_backend_service_finds_the_paper_pad_with_a_prior(services, peer, router,
                                                                recorders) -> None:
     observations = recorders.record(keys.OBSERVATION, Observation)
+    # In line, as in lockstep: the frame that needs an acquisition is answered with its result.
     detector = services("detector", PADLAND_DETECTOR_BACKEND="auto",
-                        PADLAND_DETECTOR_TEMPLATE_PATH=str(PAPER_PAD))
+                        PADLAND_DETECTOR_TEMPLATE_PATH=str(PAPER_PAD),
+                        PADLAND_DETECTOR_BACKGROUND_ACQUISITION="false")
     renderer = Renderer(load_pad(PAPER_PAD), 1.0, ground_seed=3)
     vehicle, pad = np.array([0.0, 0.0, -3.5]), np.array([0.3, -0.2, 0.0])
     t0_ns = time.time_ns()  # the detector runs on the wall clock: stamps near now
@@ -72,6 +83,41 @@ def test_auto_backend_service_finds_the_paper_pad_with_a_prior(services, peer, r
         corners = np.array(obs.corners_px)
         err_px = min(np.abs(np.roll(corners, r, axis=0) - truth).max() for r in (0, 2))
         assert err_px < 1.5
+    code, out = detector.stop()
+    assert code == 0, out
+
+
+def test_auto_backend_service_acquires_in_the_background_then_tracks(services, peer, router,
+                                                                    recorders) -> None:
+    """Real time (the default): frames are answered at once while the search runs.
+
+    The frames come at the camera's 20 FPS. Every answer before the pad is found says that an
+    acquisition runs; the first valid one is tracked (ECC) from the acquired pose, within the
+    renderer's truth.
+    """
+    observations = recorders.record(keys.OBSERVATION, Observation)
+    statuses = recorders.record(keys.status_key(router.vehicle, "detector"), ServiceStatus)
+    detector = services("detector", PADLAND_DETECTOR_TEMPLATE_PATH=str(PAPER_PAD))
+    renderer = Renderer(load_pad(PAPER_PAD), 1.0, ground_seed=3)
+    vehicle, pad = np.array([0.0, 0.0, -3.5]), np.array([0.3, -0.2, 0.0])
+    t0_ns = time.time_ns()
+    for k in range(1, 200):
+        yaw = 0.5 + 0.002 * k
+        image = renderer.render(vehicle, 0.1, pad, yaw)
+        put(peer, router.vehicle, keys.FRAME, frame_at(t0_ns + k * 50_000_000, image))
+        obs = observations.wait_for(lambda m, k=k: m[k - 1] if len(m) >= k else None)
+        if obs.valid:
+            break
+        assert obs.reason in ("acquiring in the background", "acquisition running"), obs.reason
+        time.sleep(0.05)  # the camera's period, not a synchronisation
+    assert obs.valid, "never found"
+    assert k >= 2  # the frame that started the search was answered without the pad
+    truth = pad_corners_px(vehicle, 0.1, pad, yaw, 1.0, renderer.mounting, renderer.intrinsics)
+    corners = np.array(obs.corners_px)
+    assert min(np.abs(np.roll(corners, r, axis=0) - truth).max() for r in (0, 2)) < 1.5
+    status = statuses.wait_for(lambda m: next(
+        (s for s in reversed(m) if s.detail.get("background_adopted")), None), 10.0)
+    assert status.detail["background_searches"] == 1
     code, out = detector.stop()
     assert code == 0, out
 

@@ -145,7 +145,8 @@ def test_replay_reruns_detector_and_tracker_with_the_same_observations(
     states = recorders.record(keys.TRACK_STATE, TrackState)
     # On the replay's clock (it ticks sim/clock with the recorded stamps): a wall-clock
     # service would refuse recorded stamps as a time jump.
-    services("detector", PADLAND_CLOCK="sim")
+    # In line, as when recorded (lockstep): a background search would answer its frame empty.
+    services("detector", PADLAND_CLOCK="sim", PADLAND_DETECTOR_BACKGROUND_ACQUISITION="false")
     services("tracker", PADLAND_CLOCK="sim")
     # 1.5 s of the approach (about 30 frames), each sent once the detector answered the last.
     proc = _replay(router, str(path), "--pace", "detector", "--start", "8", "--duration", "1.5")

@@ -9,7 +9,15 @@ import zenoh
 
 from schemas import Frame, Observation, TrackState, TrackStatus, keys
 from services.assets import DEFAULT_PAD_PATH, load_pad
-from services.detector.backends import Backend, BackendParams, Prior, make_backend, prior_from_state
+from services.detector.backends import (
+    AutoBackend,
+    Backend,
+    BackendParams,
+    Prior,
+    make_backend,
+    prior_from_state,
+)
+from services.detector.background import BackgroundAcquisition
 from services.detector.detector import Detection, DetectorParams
 from services.detector.geometry import PlausibilityLimits
 from services.detector.settings import DetectorSettings
@@ -77,6 +85,17 @@ def prior_for(state: TrackState | None, frame: Frame, max_age_s: float) -> Prior
 def run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSettings,
         backend: Backend, stop: threading.Event) -> int:
     """Detect until stopped."""
+    background = (BackgroundAcquisition(backend) if settings.background_acquisition
+                  and isinstance(backend, AutoBackend) else None)
+    try:
+        return _run(session, bus_settings, settings, background or backend, stop)
+    finally:
+        if background is not None:
+            background.close()
+
+
+def _run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSettings,
+         backend: Backend | BackgroundAcquisition, stop: threading.Event) -> int:
     with Bus(session, bus_settings, "detector", stop) as bus:
         frames = bus.subscribe(keys.FRAME, Frame, depth=1)
         bus.subscribe(keys.TRACK_STATE, TrackState, depth=1)
@@ -118,6 +137,9 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSet
             observations.put(observation(bus, frame, det, name))
             last_obs_ns = frame.header.stamp_ns
             bus.counters.count("valid", int(det.valid))
+            if isinstance(backend, BackgroundAcquisition):
+                bus.counters.detail.update(background_searches=backend.searches,
+                                           background_adopted=backend.adopted)
     return 0
 
 

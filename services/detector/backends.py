@@ -933,28 +933,63 @@ class AutoBackend:
         self._last_H = None
         self._misses = 0
 
+    @property
+    def last_homography(self) -> np.ndarray | None:
+        """The homography of the last valid frame, None after a miss."""
+        return self._last_H
+
+    @property
+    def misses(self) -> int:
+        """Frames in a row without the pad."""
+        return self._misses
+
     def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
         """Track from the last homography, else acquire (see the class docstring)."""
         gray = to_gray(image)
-        det: Detection | None = None
         last = self._last_H
-        if last is not None:
-            H0 = last if prior is None else moved_by_prior(last, self.template_size_px, prior)  # noqa: N806
-            det = self.direct.refine(gray, H0, "auto/direct", self.params.direct_min_correlation)
+        det = self.track(gray, prior)
         if det is None or not det.valid:
-            p = self.params
-            lost = p.lost_search_after > 0 and self._misses >= p.lost_search_after
-            if lost and (self._misses - p.lost_search_after) % max(p.lost_search_period, 1):
-                det = Detection(False, f"lost for {self._misses} frames: searching every "
-                                f"{p.lost_search_period}th frame", backend=self.name)
+            if self.search_due():
+                det = self.acquire(gray, prior, last)
             else:
-                region, side = self._acquisition_region(gray, prior, last)
-                det = self._acquire(gray, region, side)
-                if not det.valid and region is not None:
-                    det = self._acquire(gray, None, None)  # fall back to the full frame
+                det = Detection(False, f"lost for {self._misses} frames: searching every "
+                                f"{self.params.lost_search_period}th frame", backend=self.name)
+        self.settle(det)
+        return det
+
+    def track(self, gray: np.ndarray, prior: Prior | None) -> Detection | None:
+        """Step 1: ECC from the last homography (moved by the prior); None without one."""
+        if self._last_H is None:
+            return None
+        H0 = (self._last_H if prior is None  # noqa: N806
+              else moved_by_prior(self._last_H, self.template_size_px, prior))
+        return self.direct.refine(gray, H0, "auto/direct", self.params.direct_min_correlation)
+
+    def search_due(self, misses: int | None = None) -> bool:
+        """Step 3: whether this frame, ``misses`` frames after the last pad, gets a search."""
+        p = self.params
+        misses = self._misses if misses is None else misses
+        lost = p.lost_search_after > 0 and misses >= p.lost_search_after
+        return not lost or (misses - p.lost_search_after) % max(p.lost_search_period, 1) == 0
+
+    def acquire(self, gray: np.ndarray, prior: Prior | None,
+                last: np.ndarray | None) -> Detection:
+        """Step 2: acquisition around the prior (else ``last``), then in the full frame.
+
+        It changes no tracking state (the last homography, the misses), so it may run on
+        another thread while the caller goes on, as long as the caller does not track
+        meanwhile (:class:`services.detector.background.BackgroundAcquisition`).
+        """
+        region, side = self._acquisition_region(gray, prior, last)
+        det = self._acquire(gray, region, side)
+        if not det.valid and region is not None:
+            det = self._acquire(gray, None, None)  # fall back to the full frame
+        return det
+
+    def settle(self, det: Detection) -> None:
+        """Take this frame's result: track from it next, or count a miss."""
         self._misses = 0 if det.valid else self._misses + 1
         self._last_H = det.homography if det.valid else None
-        return det
 
     def _acquisition_region(self, gray: np.ndarray, prior: Prior | None,
                             last: np.ndarray | None) -> tuple[SearchRegion | None, float | None]:

@@ -47,3 +47,7 @@ class DetectorSettings(ServiceSettings):
     # before detecting without it (then no more waiting until the tracker is heard again).
     # 0 in flight; padland up sets 0.5 in lockstep, where that state always comes first.
     prior_wait_s: float = Field(default=0.0, ge=0.0)
+    # ``auto`` only: acquisitions (35-170 ms) on a worker thread, so that no frame's observation
+    # waits for one (services/detector/background.py). padland up turns it off in lockstep,
+    # where a run must repeat and so cannot depend on when a thread finishes.
+    background_acquisition: bool = True

@@ -4,7 +4,7 @@
    on the same rendered hover sequences (heights 1-8 m), each backend with its own tracker's
    prediction as prior, as in flight; the speed-up of each backend over the baseline.
 2. The real pipeline in real time: ``padland up --realtime`` with the sim's camera at 30 FPS
-   (``PADLAND_SIM_CAMERA_RATE_HZ``); the sim's lockstep matches frames by whole milliseconds, so
+   (the scenario override ``camera.rate_hz``); the sim's lockstep matches frames by whole ms, so
    the rate must have a whole-ms period and 1000/33 Hz = 30.3 FPS is the nearest to 30. Latency
    frame -> MAVLink send (the launcher's summary) and per hop, from the stamps every message
    carries (``source_wall_ns`` = frame publication, ``publish_wall_ns`` per hop):
@@ -125,6 +125,14 @@ class HopRecorder:
                         "count": int(a.size)}
         return out
 
+    def frame_rate_hz(self) -> float | None:
+        """Observations per sim second: the camera rate the pipeline really ran at."""
+        with self._lock:
+            stamps = sorted(self.obs)
+        if len(stamps) < 2:
+            return None
+        return round((len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9), 2)
+
     def speed_x_realtime(self) -> float | None:
         """Sim time advanced per wall second between the first and last ground-truth sample."""
         with self._lock:
@@ -154,7 +162,8 @@ def detector_timing(template: np.ndarray, quick: bool, progress: bool
 def _run_up(opts: BenchOptions, lockstep: bool, out: Callable[[str], None]
             ) -> tuple[dict[str, Any], HopRecorder]:
     recorder = HopRecorder()
-    extra = {} if lockstep else {"PADLAND_SIM_CAMERA_RATE_HZ": repr(REALTIME_RATE_HZ)}
+    extra = {} if lockstep else {"PADLAND_SIM_SCENARIO_OVERRIDES": json.dumps(
+        {"camera.rate_hz": REALTIME_RATE_HZ})}
     summary_path = Path(opts.out_dir or ".") / f"up-{'lockstep' if lockstep else 'realtime'}.json"
     up(UpOptions(compose_file=opts.compose_file, pad=opts.pad, lockstep=lockstep,
                  summary_path=summary_path, max_sim_time_s=3.0 if opts.quick else 120.0,
@@ -192,6 +201,7 @@ def bench(opts: BenchOptions, out: Callable[[str], None] = print) -> dict[str, A
         "pad": str(opts.pad), "quick": opts.quick,
         "detector_ms_per_frame": timing, "speedup_vs_baseline": speedup,
         "camera_rate_hz": round(REALTIME_RATE_HZ, 3),
+        "observed_frame_rate_hz": hops.frame_rate_hz(),
         "latency_ms": realtime["latency_ms"],
         "per_hop_ms": {hop: v["p50"] for hop, v in per_hop.items()},
         "per_hop_detail_ms": per_hop,
@@ -220,7 +230,8 @@ def markdown(data: dict[str, Any]) -> list[str]:
         lines.append(f"| {name} | {t['p50']} | {t['p95']} | "
                      f"{'1 (reference)' if name == BASELINE else f'{ratio}x'} |")
     lat = data["latency_ms"]
-    lines += ["", f"frame -> MAVLink send at {data['camera_rate_hz']} FPS, real time: "
+    lines += ["", f"frame -> MAVLink send at {data['camera_rate_hz']} FPS (observed "
+                  f"{data['observed_frame_rate_hz']}), real time: "
                   f"p50 {lat.get('p50')} ms, p99 {lat.get('p99')} ms "
                   f"({lat.get('count')} setpoints)",
               "", "| hop | p50 [ms] | p99 [ms] |", "|---|---|---|"]
