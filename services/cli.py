@@ -169,7 +169,8 @@ def _bench(args: argparse.Namespace) -> int:
 
     try:
         bench(BenchOptions(pad=args.pad or DEFAULT_PAD_PATH, out_dir=args.out, quick=args.quick,
-                           compose_file=args.compose, progress=not args.no_progress))
+                           compose_file=args.compose, progress=not args.no_progress,
+                           scenario=args.scenario))
     except (OSError, ValueError) as exc:
         print(f"padland bench: {exc}", file=sys.stderr)
         return 2
@@ -319,6 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="pad image (default: the project's pad)")
     p_bench.add_argument("--out", type=Path, metavar="DIR", help="write bench.json here")
     p_bench.add_argument("--quick", action="store_true", help="short runs (for tests)")
+    p_bench.add_argument("--scenario", metavar="NAME", help="the sim's world for the two "
+                         "landings (default: the sim's setting, as padland up)")
     p_bench.add_argument("--compose", type=Path, default=default_compose_file(), metavar="FILE",
                          help="compose file (default: ./docker-compose.yml or the project's)")
     p_bench.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import pytest
 
-from services.assets import DEFAULT_PAD_PATH, load_pad
+from services.assets import DEFAULT_PAD_PATH, PHOTO_PAD_PATH, load_pad
 from services.detector.backends import (
     BACKEND_NAMES,
     BackendParams,
@@ -40,9 +40,10 @@ PADS = {
     "default": DEFAULT_PAD_PATH,
     "paper": DEFAULT_PAD_PATH.with_name("pad_paper.png"),
     "fiducial": DEFAULT_PAD_PATH.with_name("pad_fiducial.png"),
+    "photo": PHOTO_PAD_PATH,
 }
 # Quarter turns under which the pad looks the same (the paper pad's H is half-turn symmetric).
-SYMMETRIC_TURNS = {"default": (0,), "paper": (0, 2), "fiducial": (0,)}
+SYMMETRIC_TURNS = {"default": (0,), "paper": (0, 2), "fiducial": (0,), "photo": (0,)}
 CORNER_TOL_PX = {"direct": 1.2, "global": 1.2, "auto": 1.2, "fiducial": 2.5, "feature": 2.5}
 PAPER_EXTRA_TOL_PX = 0.6  # the low-texture pad aligns slightly less precisely
 POSES = [(1.5, 0.3), (3.5, 2.2), (6.0, 4.4)]  # (height [m], pad yaw [rad])
@@ -96,9 +97,13 @@ def test_backend_finds_the_rendered_pad(pads, renderers, kind, name):
         pytest.skip("SIFT finds too few keypoints on the paper pad (test_paper_pad_is_low_texture)")
     backend = make_backend(name, pads[kind])
     tol_px = CORNER_TOL_PX[name] + (PAPER_EXTRA_TOL_PX if kind == "paper" else 0.0)
+    if (name, kind) == ("feature", "photo"):
+        tol_px = 3.0  # measured 2.61 px at 3.5 m: the photo's keypoints crowd its centre
     for height_m, yaw_rad in POSES:
-        if name == "feature" and kind == "fiducial" and height_m > 4.0:
-            continue  # measured: SIFT fits a sheared (rejected) quad to the 34 px fiducial pad
+        if name == "feature" and kind in ("fiducial", "photo") and height_m > 4.0:
+            # measured: SIFT fits a sheared (rejected) quad to the 34 px fiducial pad, and
+            # finds 7 inliers on the 34 px photo (auto finds both)
+            continue
         image, truth = shot(renderers[kind], height_m, yaw_rad, (0.08 * height_m, -0.05 * height_m))
         backend.reset()
         # direct needs a start (it does not acquire); the others search the whole frame
@@ -167,8 +172,10 @@ def test_auto_tracks_in_a_region_and_falls_back_to_the_full_frame(pads, renderer
     assert (x1 - x0) * (y1 - y0) < 0.5 * 640 * 480
     assert np.all((truth >= (x0, y0)) & (truth <= (x1, y1)))
     assert corner_error(tracked.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"]
-    # The pad jumps far from the prediction: the region misses, the full frame finds it.
-    image, truth = shot(renderers["default"], 3.0, 1.02, (-1.2, -1.0))
+    # The pad jumps far from the prediction: the region misses, the full frame finds it. (At
+    # (-1.2, -1.0) m a quarter of the pad was still in the region, and the region's search
+    # found it there, correctly.)
+    image, truth = shot(renderers["default"], 3.0, 1.02, (-1.3, 1.7))
     jumped = auto.detect(image, truth_prior(shot(renderers["default"], 3.0, 1.02, (0.22, 0.1))[1]))
     assert jumped.valid, jumped.reason
     assert jumped.search_region_px is None and jumped.backend == "auto/global"
@@ -416,3 +423,48 @@ def test_background_acquisition_throttles_searches_once_lost(pads, renderers):
         assert background.adopted == 1
     finally:
         background.close()
+
+
+def test_a_non_square_pad_image_is_found_as_the_square_it_is_drawn(pads):
+    """A 512x600 photo: the sim (like a printer) draws it on the square pad; auto finds it.
+
+    Before the template was squared, the global search hypothesised the photo's own shape and
+    "found" it 222 px from the renderer's corners.
+    """
+    tall = cv2.resize(pads["photo"], (512, 600), interpolation=cv2.INTER_AREA)
+    renderer = Renderer(tall, PAD_SIZE_M, ground_seed=7)
+    for height_m, yaw_rad in POSES:
+        image, truth = shot(renderer, height_m, yaw_rad, (0.08 * height_m, -0.05 * height_m))
+        det = make_backend("auto", tall).detect(image)
+        assert det.valid, (height_m, det.reason)
+        assert corner_error(det.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"], height_m
+
+
+def test_a_small_textured_pad_is_acquired_from_its_edge_blob(pads, renderers):
+    """The photo at 7-8 m (26-30 px): its rotation average is flat, the radial NCC misses it;
+    the blob of strong edges finds it. Truth: the renderer's corners."""
+    found_without_blobs = 0
+    for height_m, yaw_rad in [(7.0, 0.3), (8.0, 2.2), (8.0, 4.4)]:
+        image, truth = shot(renderers["photo"], height_m, yaw_rad, (0.3, -0.2))
+        det = make_backend("auto", pads["photo"]).detect(image)
+        assert det.valid, (height_m, det.reason)
+        assert corner_error(det.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"], height_m
+        plain = make_backend("auto", pads["photo"], BackendParams(global_blobs=False)).detect(image)
+        found_without_blobs += plain.valid and corner_error(plain.corners_px, truth, (0,))[0] <= 3
+    assert found_without_blobs < 3
+
+
+def test_a_photo_template_makes_up_no_pad_on_pad_free_ground(pads):
+    """ECC fits a small photo to grass; the contrast with the surroundings tells them apart.
+
+    Measured: without the contrast check, 14 of 60 such frames gave a (made-up) pad.
+    """
+    renderer = Renderer(pads["photo"], PAD_SIZE_M, ground_seed=4)
+    far = np.array([500.0, 500.0, 0.0])
+    frames = [renderer.render(np.array([3.0 * i, -2.0 * i, -(0.7 + 0.25 * i)]), 0.7 * i, far,
+                              0.0).copy() for i in range(30)]
+    made_up = [make_backend("auto", pads["photo"]).detect(f).valid for f in frames]
+    unchecked = [make_backend("auto", pads["photo"], BackendParams(global_min_contrast_tiny=0.0))
+                 .detect(f).valid for f in frames]
+    assert sum(made_up) == 0
+    assert sum(unchecked) >= 3  # the check is what rejects them

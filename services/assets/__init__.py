@@ -3,6 +3,11 @@
 The detector uses it as its template, the sim as the pad's texture; both take another image by
 configuration (``padland up --pad PATH`` sets both). The image is made by
 ``python -m services.sim.padgen services/assets/pad.png``.
+
+The other pads, each a test case wherever the default is: ``pad_paper.png`` (the paper's style,
+low texture) and ``pad_fiducial.png`` (AprilTags), made by ``padgen --kind paper|fiducial``;
+``pad_photo.jpg``, a photo: a 512x512 crop of ``grace_hopper.jpg`` from Matplotlib's sample
+data (a U.S. Navy photograph of Rear Admiral Grace Hopper, in the public domain).
 """
 
 from __future__ import annotations
@@ -14,6 +19,9 @@ import numpy as np
 from PIL import Image
 
 DEFAULT_PAD_PATH = Path(__file__).with_name("pad.png")
+PAPER_PAD_PATH = DEFAULT_PAD_PATH.with_name("pad_paper.png")
+FIDUCIAL_PAD_PATH = DEFAULT_PAD_PATH.with_name("pad_fiducial.png")
+PHOTO_PAD_PATH = DEFAULT_PAD_PATH.with_name("pad_photo.jpg")
 
 
 MAX_PAD_FILE_BYTES = 64 * 1024 * 1024  # [B] larger files are refused before decoding

@@ -87,6 +87,11 @@ class BackendParams:
         global_min_pad_px: smallest pad side searched, in downscaled px.
         global_scale_step: ratio of consecutive template sizes.
         global_candidates: best NCC peaks verified per frame.
+        global_blobs: also take places dense in strong edges as candidates (a textured pad
+            whose rotation average is flat, see ``GlobalBackend._blobs``).
+        global_blob_gradient: a strong edge has this many times the frame's median gradient.
+        global_blob_candidates: blobs verified per search (the best by polar NCC), in
+            addition to ``global_candidates``.
         global_min_gradient: a frame (or region) whose strongest edge, the largest 3x3 Sobel
             gradient magnitude of the downscaled work image (a sharp step of g grey levels gives
             4 g), is below this holds no pad: it costs no search. Measured: frames where the
@@ -106,6 +111,10 @@ class BackendParams:
             of >= 30 px on pad-free ground at most 1.37, true pads at least 1.65.
         global_min_score_tiny: the same below 30 px, where ECC fits texture best: pad-free at
             most 1.60 (default pad), true pads at least 1.65 (paper pad), 1.79 (the others).
+        global_min_contrast_tiny: below 30 px a pad's :func:`contrast_ratio` must reach this.
+            Measured on sim renders: pad-free frames where ECC + polar NCC passed with a photo
+            template (14 of 60) 0.95-1.41; true pads at 5-8 m 2.7-7.1 (the three project pads,
+            a photo, a logo), 1.24-2.04 for a 48 px logo mostly white.
         fiducial_dictionary: ``cv2.aruco`` dictionary name, e.g. "DICT_APRILTAG_36h11".
         fiducial_ids: marker ids used (empty: every marker found in the template).
         fiducial_refine: refine the markers' homography with ECC over the whole pad (kept
@@ -132,11 +141,15 @@ class BackendParams:
     global_min_pad_px: float = 10.0
     global_scale_step: float = 1.2
     global_candidates: int = 3
+    global_blobs: bool = True
+    global_blob_gradient: float = 3.0
+    global_blob_candidates: int = 2
     global_min_gradient: float = 30.0
     global_min_polar_ncc: float = 0.35
     global_min_correlation: float = 0.8
     global_min_score: float = 1.5
     global_min_score_tiny: float = 1.62
+    global_min_contrast_tiny: float = 1.5
     fiducial_dictionary: str = "DICT_APRILTAG_36h11"
     fiducial_ids: tuple[int, ...] = ()
     fiducial_refine: bool = True
@@ -363,6 +376,34 @@ def visible_fraction(H: np.ndarray, template_size_px: tuple[int, int],  # noqa: 
     return float(np.count_nonzero(inside)) / len(pts)
 
 
+def contrast_ratio(gray: np.ndarray, corners: np.ndarray) -> float:
+    """Intensity std inside the quad over the std in a ring around it (1.8x the quad).
+
+    A pad differs from the ground around it; a patch of ground that ECC fitted the template to
+    does not (ratio ~1).
+    """
+    c = corners.mean(axis=0)
+    outer = c + 1.8 * (corners - c)
+    h, w = gray.shape
+    x0, y0 = np.floor(outer.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(outer.max(axis=0)).astype(int) + 1
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return 0.0
+    shift = np.array([x0, y0])
+    inner_mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    outer_mask = np.zeros_like(inner_mask)
+    cv2.fillConvexPoly(inner_mask, np.round(corners - shift).astype(np.int32), 1)
+    cv2.fillConvexPoly(outer_mask, np.round(outer - shift).astype(np.int32), 1)
+    ring_mask = outer_mask & (1 - inner_mask)
+    crop = gray[y0:y1, x0:x1]
+    _, inner_std = cv2.meanStdDev(crop, mask=inner_mask)
+    _, ring_std = cv2.meanStdDev(crop, mask=ring_mask)
+    if not inner_mask.any() or not ring_mask.any():
+        return 0.0
+    return float(inner_std[0, 0] / max(float(ring_std[0, 0]), 1e-3))
+
+
 def _subpixel_peak(res: np.ndarray, px: int, py: int) -> tuple[float, float]:
     """The peak of a correlation map refined by a parabola through its neighbours."""
 
@@ -552,6 +593,13 @@ class DirectBackend:
                 return Detection(False, f"ECC {rho:.2f} + polar NCC {ncc:.2f} < "
                                  f"{min_score:g}", backend=name,
                                  score=rho + ncc, search_region_px=_region_tuple(region))
+            if side_px < TINY_PAD_PX:
+                assert det.corners_px is not None
+                contrast = contrast_ratio(gray, det.corners_px)
+                if contrast < self.params.global_min_contrast_tiny:
+                    return Detection(False, f"contrast with the surroundings {contrast:.2f} < "
+                                     f"{self.params.global_min_contrast_tiny:g}", backend=name,
+                                     score=rho + ncc, search_region_px=_region_tuple(region))
             det.score = rho + ncc
             det.search_region_px = _region_tuple(region)
             return det
@@ -677,6 +725,38 @@ class GlobalBackend:
         ncc, angle, x, y, side_px = cur
         return (ncc, score, x, y, side_px, angle, cell_px)
 
+    def _blobs(self, work: np.ndarray) -> list[tuple[float, float, float]]:
+        """Places in the work image dense in strong edges, as (x, y, side) [work px].
+
+        A textured pad (a photo) has a nearly flat rotation average, so the radial NCC misses
+        it once it is small; but it is far richer in strong edges than the ground around it.
+        Pixels whose gradient exceeds ``global_blob_gradient`` x the frame's median, closed
+        over a few px, form blobs; a square-ish blob's rotated bounding box gives a candidate.
+        Measured on sim renders at 1-8 m, 6 yaws: the blob is within 0.2 of a side of the
+        pad's centre in 41-42 of 42 frames on a photo, a small logo and the three project pads,
+        with 1 blob per frame (median), in ~4 ms.
+        """
+        gx = cv2.Sobel(work, cv2.CV_32F, 1, 0)
+        gy = cv2.Sobel(work, cv2.CV_32F, 0, 1)
+        mag = cv2.magnitude(gx, gy)
+        strong = (mag > self.params.global_blob_gradient * float(np.median(mag))).astype(np.uint8)
+        closed = cv2.morphologyEx(strong, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(closed)
+        min_side = self.params.global_min_pad_px / 2.0
+        out = []
+        for j in range(1, n):
+            if stats[j, cv2.CC_STAT_AREA] < min_side ** 2:
+                continue
+            x0, y0 = stats[j, cv2.CC_STAT_LEFT], stats[j, cv2.CC_STAT_TOP]
+            bw, bh = stats[j, cv2.CC_STAT_WIDTH], stats[j, cv2.CC_STAT_HEIGHT]
+            ys, xs = np.nonzero(labels[y0:y0 + bh, x0:x0 + bw] == j)
+            pts = np.column_stack((xs + x0, ys + y0)).astype(np.float32)
+            (cx, cy), (rw, rh), _ = cv2.minAreaRect(pts)
+            if min(rw, rh) < min_side or max(rw, rh) > 2.5 * min(rw, rh):
+                continue
+            out.append((float(cx), float(cy), math.sqrt(rw * rh)))
+        return out
+
     def candidates(self, gray: np.ndarray, region: SearchRegion | None,
                    sizes_px: tuple[float, float] | None = None
                    ) -> list[tuple[float, float, float, float, float]]:
@@ -724,6 +804,14 @@ class GlobalBackend:
                 peaks.append((float(score), float(ix), float(iy), n * 2 ** level / k,
                               2 ** level / k))
             side *= self.params.global_scale_step
+        blobs = []
+        if self.params.global_blobs:
+            for x, y, side_px in self._blobs(frames[0]):
+                (ix, iy), = base.points_to_image(np.array([[x, y]]))
+                if lo_px <= side_px <= hi_px:
+                    angle, ncc = self.polar.rotation(gray, (float(ix), float(iy)), side_px / k)
+                    blobs.append((ncc, 0.0, float(ix), float(iy), side_px / k, angle, 1.0 / k))
+            blobs.sort(reverse=True)
         # Rank the per-size peaks by the polar NCC at their best rotation (the radial NCC alone
         # is weak for pads whose rotation average is nearly flat), keep distinct places.
         ranked = []
@@ -731,21 +819,29 @@ class GlobalBackend:
             angle, ncc = self.polar.rotation(gray, (x, y), side_px)
             ranked.append((ncc, score, x, y, side_px, angle, cell_px))
         ranked.sort(reverse=True)
-        if not ranked or ranked[0][0] < self.params.global_min_polar_ncc:
-            return []
+        if ranked and ranked[0][0] < self.params.global_min_polar_ncc:
+            ranked = []
         # The polar NCC of a small pad is sensitive to a pixel of centre error: polish the
         # best few on a half-cell grid of centres, then on sizes +-10 %.
         for i in range(min(len(ranked), 2 * self.params.global_candidates)):
             ranked[i] = self._polish(gray, ranked[i])
         ranked.sort(reverse=True)
         kept: list[tuple[float, float, float, float, float]] = []
-        for ncc, _, x, y, side_px, angle, _ in ranked:
+
+        def keep(cand: tuple) -> None:
+            ncc, _, x, y, side_px, angle, _ = cand
             # distinct: another place, or the same place at a clearly different size
             if all(math.hypot(x - q[1], y - q[2]) > 0.3 * min(side_px, q[3])
                    or max(side_px / q[3], q[3] / side_px) > 1.15 for q in kept):
                 kept.append((ncc, x, y, side_px, angle))
+        for cand in ranked:
             if len(kept) == self.params.global_candidates:
                 break
+            keep(cand)
+        # The best blobs are verified too, whatever their polar NCC (their size is rough: the
+        # polish tries 0.75-1.3x): the ECC verification then scores them with the others.
+        for cand in blobs[:self.params.global_blob_candidates]:
+            keep(self._polish(gray, cand))
         return kept
 
     def search(self, gray: np.ndarray, region: SearchRegion | None,
@@ -1027,4 +1123,19 @@ def make_backend(name: str, template_image: np.ndarray,
                 "fiducial": FiducialBackend, "auto": AutoBackend}
     if name not in builders:
         raise ValueError(f"unknown detector backend {name!r}; expected one of {BACKEND_NAMES}")
-    return builders[name](template_image, params)
+    return builders[name](square_template(template_image), params)
+
+
+def square_template(image: np.ndarray) -> np.ndarray:
+    """The pad image stretched to a square, as the pad is (a square of ``pad_size_m``).
+
+    The sim draws any pad image onto its square pad, and a printed pad is square: a 512x600
+    photo or a 4:1 logo is seen square. The global search hypothesises similarities of the
+    template, so a non-square template would be hypothesised with the wrong shape (a 600x512
+    photo was once "found" 222 px from its true corners at 3.5 m).
+    """
+    h, w = image.shape[:2]
+    if h == w:
+        return image
+    side = max(h, w)
+    return cv2.resize(image, (side, side), interpolation=cv2.INTER_CUBIC)

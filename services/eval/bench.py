@@ -43,6 +43,7 @@ from services.eval.detectors import BASELINE
 from services.eval.stats import percentiles_ms
 from services.launcher.up import UpOptions, up
 from services.sim.camera_model import Renderer
+from services.sim.scenario import scenario
 
 REALTIME_RATE_HZ = 1000.0 / 33.0  # [Hz] 30.3 FPS: the whole-ms camera period nearest 30 FPS
 HOPS = ("frame_to_observation", "observation_to_state", "state_to_setpoint",
@@ -58,6 +59,7 @@ class BenchOptions:
     out_dir: Path | None = None
     quick: bool = False
     progress: bool = True
+    scenario: str | None = None  # the sim's world for the landings (None: the sim's setting)
 
 
 class HopRecorder:
@@ -166,6 +168,7 @@ def _run_up(opts: BenchOptions, lockstep: bool, out: Callable[[str], None]
         {"camera.rate_hz": REALTIME_RATE_HZ})}
     summary_path = Path(opts.out_dir or ".") / f"up-{'lockstep' if lockstep else 'realtime'}.json"
     up(UpOptions(compose_file=opts.compose_file, pad=opts.pad, lockstep=lockstep,
+                 scenario=opts.scenario,
                  summary_path=summary_path, max_sim_time_s=3.0 if opts.quick else 120.0,
                  timeout_s=120.0 if opts.quick else 600.0, extra_env=extra,
                  log_dir=None if opts.out_dir is None else opts.out_dir / (
@@ -181,6 +184,8 @@ def bench(opts: BenchOptions, out: Callable[[str], None] = print) -> dict[str, A
         FileNotFoundError, ValueError: if the pad image cannot be read.
     """
     template = load_pad(opts.pad)
+    if opts.scenario is not None:
+        scenario(opts.scenario)  # an unknown name: ValueError before anything runs
     if opts.out_dir is not None:
         opts.out_dir.mkdir(parents=True, exist_ok=True)
     timing = detector_timing(template, opts.quick, opts.progress)
@@ -198,7 +203,7 @@ def bench(opts: BenchOptions, out: Callable[[str], None] = print) -> dict[str, A
         rss[name] = max(values) if values else None
     per_hop = hops.per_hop_ms()
     data: dict[str, Any] = {
-        "pad": str(opts.pad), "quick": opts.quick,
+        "pad": str(opts.pad), "quick": opts.quick, "scenario": opts.scenario,
         "detector_ms_per_frame": timing, "speedup_vs_baseline": speedup,
         "camera_rate_hz": round(REALTIME_RATE_HZ, 3),
         "observed_frame_rate_hz": hops.frame_rate_hz(),
