@@ -210,6 +210,20 @@ def test_lens_distortion_matches_opencv_and_the_rendered_pad() -> None:
     assert seen == pytest.approx(distorted, abs=0.3)
 
 
+def test_the_lens_ground_map_on_a_coarse_grid_matches_the_per_pixel_map() -> None:
+    """The ground through the lens, from a map exact every 4 px and bilinear between (the
+    fast path), against the exact per-pixel map: the same image but for rounding."""
+    k = make_intrinsics(distortion=(-0.03, 0.004, 0.001, -0.0005, 0.0))
+    renderer = Renderer(_solid_pad(64), 1.0, ground_seed=4, intrinsics=k)
+    pose = (np.array([0.3, -0.2, -3.0]), 0.4, np.array([0.5, 0.2, 0.0]), 0.3, 0.08, -0.05)
+    fast = renderer.render(*pose).astype(np.int16)
+    renderer._coarse_lens = None  # the per-pixel path
+    exact = renderer.render(*pose).astype(np.int16)
+    diff = np.abs(fast - exact)
+    # measured: mean 0.014, max 1 grey level
+    assert diff.mean() < 0.05 and diff.max() <= 2
+
+
 def test_beyond_the_horizon_is_sky() -> None:
     renderer = Renderer(_solid_pad(), 1.0, ground_seed=5)
     img = renderer.render(np.array([0.0, 0.0, -3.0]), 0.0, np.zeros(3), 0.0, 0.0,

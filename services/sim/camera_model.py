@@ -312,6 +312,30 @@ def _undistorted_grid(fx_px: float, fy_px: float, cx_px: float, cy_px: float,
     return grid
 
 
+LENS_MAP_STEP_PX = 4  # [px] the ground's lens map is exact on this grid, bilinear between
+
+
+def _coarse_undistorted_grid(fx_px: float, fy_px: float, cx_px: float, cy_px: float,
+                             distortion: tuple[float, ...], width_px: int, height_px: int
+                             ) -> tuple[np.ndarray, tuple[int, int]]:
+    """:func:`_undistorted_grid` at every ``LENS_MAP_STEP_PX``-th pixel, one step beyond each edge.
+
+    Sample (i, j) sits at image pixel (s j - s/2 - 0.5, s i - s/2 - 0.5), s the step: where
+    ``cv2.resize`` by s puts source sample (i, j) in a map offset by s (see ``_warp``), so the
+    upsampled map is exact at the samples and bilinear between them.
+
+    Returns:
+        float32 (rows * cols, 1, 2) and (rows, cols).
+    """
+    s = LENS_MAP_STEP_PX
+    cols, rows = -(-width_px // s) + 2, -(-height_px // s) + 2
+    u, v = np.meshgrid(s * np.arange(cols) - s / 2 - 0.5, s * np.arange(rows) - s / 2 - 0.5)
+    pts = np.stack([u.ravel(), v.ravel()], axis=1)
+    und = undistort_normalized((pts - (cx_px, cy_px)) / (fx_px, fy_px), distortion)
+    grid = (und * (fx_px, fy_px) + (cx_px, cy_px)).astype(np.float32).reshape(-1, 1, 2)
+    return grid, (rows, cols)
+
+
 class Renderer:
     """Renders the camera's view of a textured ground and a landing pad.
 
@@ -355,6 +379,8 @@ class Renderer:
                                          cy_px=k.cy_px)
         self._lens_grid = (None if not any(k.distortion) else _undistorted_grid(
             k.fx_px, k.fy_px, k.cx_px, k.cy_px, k.distortion, self.width_px, self.height_px))
+        self._coarse_lens = (None if self._lens_grid is None else _coarse_undistorted_grid(
+            k.fx_px, k.fy_px, k.cx_px, k.cy_px, k.distortion, self.width_px, self.height_px))
         # Each ground level tiled n x n: enough that a level view (at most MIP_MAX_MINIFICATION
         # texels per pixel over the image diagonal, 1.5 x for the lens) fits after a shift by
         # whole tiles.
@@ -390,6 +416,18 @@ class Renderer:
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]]) @ t2i
             cv2.warpPerspective(src, shift, (w, h), dst=dst, flags=cv2.INTER_LINEAR,
                                 borderMode=border, borderValue=value)
+            return
+        if (w, h) == (self.width_px, self.height_px) and self._coarse_lens is not None:
+            # The whole image (the ground): the map through the homography and the lens is
+            # smooth; computed on the coarse grid and upsampled, it is within 0.03 image px
+            # of the per-pixel transform on the default camera, and saves ~1 ms of a 9-14 ms
+            # render (the remap itself, memory-bound on the tiled texture, is the rest).
+            coarse, (rows, cols) = self._coarse_lens
+            s = LENS_MAP_STEP_PX
+            where_c = cv2.perspectiveTransform(coarse, np.linalg.inv(t2i)).reshape(rows, cols, 2)
+            where = cv2.resize(where_c, (cols * s, rows * s), interpolation=cv2.INTER_LINEAR)
+            cv2.remap(src, where[s:s + h, s:s + w], None, cv2.INTER_LINEAR, dst=dst,
+                      borderMode=border, borderValue=value)
             return
         grid = self._lens_grid
         if (w, h) != (self.width_px, self.height_px):
