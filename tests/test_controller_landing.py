@@ -233,8 +233,9 @@ def test_lost_in_final_below_the_final_approach_height_lands() -> None:
 
 def test_an_overfilling_pad_descends_on_centring_and_lands_when_lost() -> None:
     """Below the height where the pad fits the view (a 1 m pad, 480 px high at fy 205.5 px:
-    0.43 m), eq. 15's squareness no longer gates FINAL's descent; losing the pad then lands."""
-    c = LandingController(config())
+    0.43 m), eq. 15's squareness no longer gates FINAL's descent; losing the pad then lands
+    when ``land_when_overfilled`` is on (off by default)."""
+    c = LandingController(config(land_when_overfilled=True))
     clock = Clock(c)
     clock.step(height_m=0.8, size_px=250)
     assert c.phase is P.FINAL
@@ -283,8 +284,9 @@ def test_a_pad_lost_while_it_fits_the_view_coasts_in_final() -> None:
     clock = Clock(c)
     clock.step(height_m=0.8, size_px=250)
     assert clock.step(TrackStatus.COASTING, height_m=0.8).phase is P.COAST
-    # and with land_when_overfilled off, an overfilled pad's loss coasts too
-    c = LandingController(config(land_when_overfilled=False))
+    # and by default (land_when_overfilled off) an overfilled pad's loss coasts too: no descent
+    # without a track
+    c = LandingController(config())
     clock = Clock(c)
     clock.step(height_m=0.8, size_px=250)
     clock.step(height_m=0.4, size_px=500)

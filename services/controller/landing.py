@@ -173,7 +173,7 @@ class LandingConfig:
     max_retries: int = 3  # PLD_MAX_SRCH / PLND_RET_MAX
     final_action: FinalAction = FinalAction.LAND  # PLND_STRICT
     final_approach_height_m: float = 0.0  # PLD_FAPPR_ALT: lost below it in FINAL -> land
-    land_when_overfilled: bool = True  # lost in FINAL right after the pad overfilled the view
+    land_when_overfilled: bool = False  # lost in FINAL right after the pad overfilled the view
     land_visible_fraction: float = 0.5  # FINAL lands (centred, aligned) below this much in view
     # centring tolerance of that landing: the track is about to be lost, and a landing decided
     # on it beats a blind one after the loss

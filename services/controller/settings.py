@@ -14,7 +14,7 @@ setting                       modelled on                      meaning here
 ``final_action`` land         PLND_STRICT (0 land, 2 hover)    land (autopilot's land in place),
                                                                hold, or rtl
 ``final_approach_height_m``   PLD_FAPPR_ALT                    lost in FINAL below it: land anyway
-``land_when_overfilled`` True (ours)                           lost in FINAL after the pad
+``land_when_overfilled`` False (ours)                          lost in FINAL after the pad
                                                                overfilled the view: land
 ``land_visible_fraction`` 0.5 (ours)                           FINAL lands (centred, aligned)
                                                                with less of the pad in view
@@ -110,7 +110,7 @@ class ControllerSettings(ServiceSettings):
     max_retries: int = Field(default=3, ge=0, le=100)  # PLD_MAX_SRCH / PLND_RET_MAX
     final_action: FinalAction = FinalAction.LAND  # PLND_STRICT
     final_approach_height_m: float = Field(default=0.0, ge=0.0, le=10.0)  # PLD_FAPPR_ALT
-    land_when_overfilled: bool = True  # lost in FINAL after the pad overfilled the view: land
+    land_when_overfilled: bool = False  # lost in FINAL after the pad overfilled the view: land
     land_visible_fraction: float = Field(default=0.5, ge=0.0, le=1.0)  # FINAL lands below it
     land_overfill_error_px: float = Field(default=40.0, ge=0.0, le=1000.0)  # ... if centred
     touchdown: Touchdown = Touchdown.AUTOPILOT  # after the landing condition: LAND or OFFBOARD
