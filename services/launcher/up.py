@@ -90,14 +90,14 @@ BACKOFF_MAX_S = 8.0  # [s] the back-off doubles per restart up to this
 # Against a real PX4 SIH (unless set in the environment): the controller settings measured best
 # there (docs/px4.md). PX4 flies its estimated velocity, off SIH's truth by 0.12-0.30 m/s for
 # seconds; the velocity observer cancels that over the pad, the touchdown stays in OFFBOARD
-# (AUTO.LAND would fly the drifting estimate), and a pad lost after it overfilled the view is
-# searched for again instead of landed on blind. OFFBOARD landings, 7 runs: 0.39-15.3 cm.
+# (AUTO.LAND would fly the drifting estimate); a pad lost after it overfilled the view is
+# searched for again instead of landed on blind (``land_when_overfilled``, now off by default
+# everywhere). OFFBOARD landings, 7 runs: 0.39-15.3 cm.
 PX4_SIH_CONTROLLER_DEFAULTS = {
     "PADLAND_CONTROLLER_VELOCITY_OBSERVER": "true",
     "PADLAND_CONTROLLER_VELOCITY_OBSERVER_TAU_S": "0.1",
     "PADLAND_CONTROLLER_TOUCHDOWN": "offboard",
     "PADLAND_CONTROLLER_TOUCHDOWN_DESCENT_MPS": "1.0",
-    "PADLAND_CONTROLLER_LAND_WHEN_OVERFILLED": "false",
 }
 
 
