@@ -455,16 +455,31 @@ def test_a_small_textured_pad_is_acquired_from_its_edge_blob(pads, renderers):
 
 
 def test_a_photo_template_makes_up_no_pad_on_pad_free_ground(pads):
-    """ECC fits a small photo to grass; the contrast with the surroundings tells them apart.
+    """ECC fits a small photo to grass: its thresholds are raised by how well it fits noise.
 
-    Measured: without the contrast check, 14 of 60 such frames gave a (made-up) pad.
+    Measured: at the fixed thresholds, 14 of 60 such frames gave a (made-up) pad.
     """
     renderer = Renderer(pads["photo"], PAD_SIZE_M, ground_seed=4)
     far = np.array([500.0, 500.0, 0.0])
     frames = [renderer.render(np.array([3.0 * i, -2.0 * i, -(0.7 + 0.25 * i)]), 0.7 * i, far,
                               0.0).copy() for i in range(30)]
     made_up = [make_backend("auto", pads["photo"]).detect(f).valid for f in frames]
-    unchecked = [make_backend("auto", pads["photo"], BackendParams(global_min_contrast_tiny=0.0))
+    unchecked = [make_backend("auto", pads["photo"], BackendParams(global_calibrate=False))
                  .detect(f).valid for f in frames]
     assert sum(made_up) == 0
-    assert sum(unchecked) >= 3  # the check is what rejects them
+    assert sum(unchecked) >= 3  # the calibration is what rejects them
+
+
+def test_calibration_raises_the_thresholds_of_a_textured_template_only(pads):
+    """The photo fits 1/f noise far better than the project's bold pads (measured made-up
+    scores 1.63-1.65 against 1.21-1.41): its thresholds rise well above the defaults, theirs
+    at most by 0.01 (the fiducial pad's 1.50 -> 1.51)."""
+    params = BackendParams()
+    for kind in PADS:
+        direct = make_backend("global", pads[kind]).direct
+        if kind == "photo":
+            assert direct.min_score_tiny > params.global_min_score_tiny + 0.05
+            assert direct.min_score > params.global_min_score + 0.15
+        else:
+            assert direct.min_score_tiny == params.global_min_score_tiny, kind
+            assert params.global_min_score <= direct.min_score < params.global_min_score + 0.02

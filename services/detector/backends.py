@@ -25,6 +25,8 @@ in as a :class:`Prior`; backends may keep temporal state (the last good homograp
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -111,10 +113,11 @@ class BackendParams:
             of >= 30 px on pad-free ground at most 1.37, true pads at least 1.65.
         global_min_score_tiny: the same below 30 px, where ECC fits texture best: pad-free at
             most 1.60 (default pad), true pads at least 1.65 (paper pad), 1.79 (the others).
-        global_min_contrast_tiny: below 30 px a pad's :func:`contrast_ratio` must reach this.
-            Measured on sim renders: pad-free frames where ECC + polar NCC passed with a photo
-            template (14 of 60) 0.95-1.41; true pads at 5-8 m 2.7-7.1 (the three project pads,
-            a photo, a logo), 1.24-2.04 for a 48 px logo mostly white.
+        global_calibrate: raise ``global_min_score`` and ``global_min_score_tiny`` for a
+            template that fits texture well: to the best score it reaches on pad-free 1/f
+            noise (:func:`made_up_score`) plus ``CALIBRATION_MARGIN``. Measured: a photo
+            reached 1.63 on that noise and 1.65 on the sim's grass, where it made up a pad in
+            114 of 500 pad-free frames at the fixed thresholds; the project's pads 1.21-1.40.
         fiducial_dictionary: ``cv2.aruco`` dictionary name, e.g. "DICT_APRILTAG_36h11".
         fiducial_ids: marker ids used (empty: every marker found in the template).
         fiducial_refine: refine the markers' homography with ECC over the whole pad (kept
@@ -149,7 +152,7 @@ class BackendParams:
     global_min_correlation: float = 0.8
     global_min_score: float = 1.5
     global_min_score_tiny: float = 1.62
-    global_min_contrast_tiny: float = 1.5
+    global_calibrate: bool = True
     fiducial_dictionary: str = "DICT_APRILTAG_36h11"
     fiducial_ids: tuple[int, ...] = ()
     fiducial_refine: bool = True
@@ -376,34 +379,6 @@ def visible_fraction(H: np.ndarray, template_size_px: tuple[int, int],  # noqa: 
     return float(np.count_nonzero(inside)) / len(pts)
 
 
-def contrast_ratio(gray: np.ndarray, corners: np.ndarray) -> float:
-    """Intensity std inside the quad over the std in a ring around it (1.8x the quad).
-
-    A pad differs from the ground around it; a patch of ground that ECC fitted the template to
-    does not (ratio ~1).
-    """
-    c = corners.mean(axis=0)
-    outer = c + 1.8 * (corners - c)
-    h, w = gray.shape
-    x0, y0 = np.floor(outer.min(axis=0)).astype(int)
-    x1, y1 = np.ceil(outer.max(axis=0)).astype(int) + 1
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-    if x1 - x0 < 3 or y1 - y0 < 3:
-        return 0.0
-    shift = np.array([x0, y0])
-    inner_mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-    outer_mask = np.zeros_like(inner_mask)
-    cv2.fillConvexPoly(inner_mask, np.round(corners - shift).astype(np.int32), 1)
-    cv2.fillConvexPoly(outer_mask, np.round(outer - shift).astype(np.int32), 1)
-    ring_mask = outer_mask & (1 - inner_mask)
-    crop = gray[y0:y1, x0:x1]
-    _, inner_std = cv2.meanStdDev(crop, mask=inner_mask)
-    _, ring_std = cv2.meanStdDev(crop, mask=ring_mask)
-    if not inner_mask.any() or not ring_mask.any():
-        return 0.0
-    return float(inner_std[0, 0] / max(float(ring_std[0, 0]), 1e-3))
-
-
 def _subpixel_peak(res: np.ndarray, px: int, py: int) -> tuple[float, float]:
     """The peak of a correlation map refined by a parabola through its neighbours."""
 
@@ -551,6 +526,9 @@ class DirectBackend:
         self.aligner = EccAligner(gray, self.params)
         self.polar = PolarMatcher(self.aligner.levels)
         self._last_H: np.ndarray | None = None  # noqa: N815
+        # ECC + polar NCC a small or acquired pad needs (raised per template by calibration)
+        self.min_score = self.params.global_min_score
+        self.min_score_tiny = self.params.global_min_score_tiny
 
     def reset(self) -> None:
         """Forget the last homography."""
@@ -587,19 +565,11 @@ class DirectBackend:
                                                 float(det.centroid_px[1])),
                                          math.sqrt(det.width_px * det.height_px))
             side_px = math.sqrt(det.width_px * det.height_px)
-            min_score = (self.params.global_min_score_tiny if side_px < TINY_PAD_PX
-                         else self.params.global_min_score)
+            min_score = self.min_score_tiny if side_px < TINY_PAD_PX else self.min_score
             if rho + ncc < min_score:
                 return Detection(False, f"ECC {rho:.2f} + polar NCC {ncc:.2f} < "
                                  f"{min_score:g}", backend=name,
                                  score=rho + ncc, search_region_px=_region_tuple(region))
-            if side_px < TINY_PAD_PX:
-                assert det.corners_px is not None
-                contrast = contrast_ratio(gray, det.corners_px)
-                if contrast < self.params.global_min_contrast_tiny:
-                    return Detection(False, f"contrast with the surroundings {contrast:.2f} < "
-                                     f"{self.params.global_min_contrast_tiny:g}", backend=name,
-                                     score=rho + ncc, search_region_px=_region_tuple(region))
             det.score = rho + ncc
             det.search_region_px = _region_tuple(region)
             return det
@@ -637,6 +607,47 @@ class DirectBackend:
         return best
 
 
+CALIBRATION_FRAMES = 8  # pad-free 1/f-noise frames a template's made-up score is taken over
+CALIBRATION_MARGIN = 0.1  # thresholds sit this far above that score
+_made_up_scores: dict[tuple[bytes, str], float] = {}
+
+
+@functools.lru_cache(maxsize=1)
+def _noise_frames(width_px: int = 640, height_px: int = 480) -> tuple[np.ndarray, ...]:
+    """Pad-free frames of 1/f ("pink") noise, the spectrum of natural ground; fixed seeds."""
+    frames = []
+    fy = np.fft.fftfreq(height_px)[:, None]
+    fx = np.fft.rfftfreq(width_px)[None, :]
+    radius = np.hypot(fx, fy)
+    radius[0, 0] = 1.0
+    for seed in range(CALIBRATION_FRAMES):
+        white = np.random.default_rng(seed).standard_normal((height_px, width_px))
+        img = np.fft.irfft2(np.fft.rfft2(white) / radius, s=(height_px, width_px))
+        img = (img - img.mean()) / img.std() * 25.0 + 110.0
+        frames.append(np.clip(img, 0, 255).astype(np.uint8))
+    return tuple(frames)
+
+
+def made_up_score(search: GlobalBackend, template_gray: np.ndarray) -> float:
+    """The best ECC + polar NCC ``search`` reaches on pad-free noise (0 if nothing fits).
+
+    A textured template (a photo) fits texture far better than a bold, plain one: this is how
+    much better, measured once per template and parameters (cached), before any frame.
+    """
+    key = (hashlib.sha1(template_gray.tobytes() + repr(template_gray.shape).encode()).digest(),
+           repr(search.params))
+    if key not in _made_up_scores:
+        direct = search.direct
+        direct.min_score = direct.min_score_tiny = 0.0  # every fit that ECC accepts
+        best = 0.0
+        for frame in _noise_frames():
+            det = search.search(frame, None)
+            if det.valid and det.score is not None:
+                best = max(best, det.score)
+        _made_up_scores[key] = best
+    return _made_up_scores[key]
+
+
 class GlobalBackend:
     """(Re)acquisition without keypoints: rotation-invariant NCC, polar rotation search, ECC.
 
@@ -668,6 +679,10 @@ class GlobalBackend:
         self._profile = self.polar.template.mean(axis=0)
         self._profile_r = (np.arange(PolarMatcher.RADII) + 0.5) / PolarMatcher.RADII * 0.5
         self._radial_cache: dict[int, np.ndarray] = {}
+        if self.params.global_calibrate:
+            floor = made_up_score(self, gray) + CALIBRATION_MARGIN
+            self.direct.min_score = max(self.params.global_min_score, floor)
+            self.direct.min_score_tiny = max(self.params.global_min_score_tiny, floor)
 
     def reset(self) -> None:
         """Nothing to forget (acquisition is per frame)."""
