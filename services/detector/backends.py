@@ -723,20 +723,33 @@ class GlobalBackend:
         The radial NCC's size is coarse (steps of global_scale_step, and a ring-shaped pad
         matches at several sizes, off-centre), and the polar NCC of a small pad drops with a
         pixel of centre error: at sizes 0.75-1.3x, the radial peak is found again close by
-        and scored by the polar NCC; the best is moved on a half-pixel grid.
+        and scored by the polar NCC, as is the candidate's own centre at that size (the radial
+        peak of a pad whose rotation average is nearly flat can jump away: measured 50 px on a
+        dark square logo); the best is then moved uphill, two rounds of steps of 4 % and 2 % of
+        its side (at least half a pixel). Measured: a 48 px logo found in 45 of 48 cold frames
+        instead of 37, for 1.17x the search time.
         """
         ncc, score, x, y, side_px, angle, cell_px = cand
         cur = (ncc, angle, x, y, side_px)
-        for f in (0.75, 0.87, 1.0, 1.15, 1.3):
-            tx, ty = self._recentre(gray, x, y, side_px * f)
+        tries = [(f, True) for f in (0.75, 0.87, 1.0, 1.15, 1.3)]
+        tries += [(f, False) for f in (0.87, 0.93, 1.0, 1.07)]
+        for f, recentre in tries:
+            tx, ty = self._recentre(gray, x, y, side_px * f) if recentre else (x, y)
             a, n = self.polar.rotation(gray, (tx, ty), side_px * f)
             if n > cur[0]:
                 cur = (n, a, tx, ty, side_px * f)
-        _, _, cx, cy, cs = cur
-        for dx, dy in ((-0.5, 0.0), (0.5, 0.0), (0.0, -0.5), (0.0, 0.5)):
-            a, n = self.polar.rotation(gray, (cx + dx, cy + dy), cs)
-            if n > cur[0]:
-                cur = (n, a, cx + dx, cy + dy, cs)
+        step = max(0.5, 0.04 * cur[4])
+        for _ in range(2):  # at most 2 rounds of 4 polar NCCs
+            if step < 0.5:
+                break
+            _, _, cx, cy, cs = cur
+            moved = False
+            for dx, dy in ((-step, 0.0), (step, 0.0), (0.0, -step), (0.0, step)):
+                a, n = self.polar.rotation(gray, (cx + dx, cy + dy), cs)
+                if n > cur[0]:
+                    cur, moved = (n, a, cx + dx, cy + dy, cs), True
+            if not moved:
+                step /= 2.0
         ncc, angle, x, y, side_px = cur
         return (ncc, score, x, y, side_px, angle, cell_px)
 
