@@ -28,6 +28,8 @@ from services.runtime import BusSettings, zenoh_config
 REPO = Path(__file__).resolve().parents[1]
 VEHICLE = "test1"
 READY_TIMEOUT_S = 30.0  # [s] generous: two slow cores, cold imports of cv2/zenoh
+# A 160x120 sim camera for tests that fly only MAVLink (cheaper frames), as a scenario override
+SMALL_CAMERA = '{"camera.width_px": 160, "camera.height_px": 120}'
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:

@@ -122,6 +122,13 @@ def test_auto_backend_service_acquires_in_the_background_then_tracks(services, p
     assert code == 0, out
 
 
+def test_an_unknown_detector_setting_is_named_in_the_log(services) -> None:
+    detector = services("detector", PADLAND_DETECTOR_BACKGROUND_ACQUISTION="false")  # misspelt
+    code, out = detector.stop()
+    assert code == 0, out
+    assert "PADLAND_DETECTOR_BACKGROUND_ACQUISTION is not a DetectorSettings setting" in out
+
+
 def test_fiducial_backend_on_a_pad_without_markers_exits_2(router) -> None:
     proc = subprocess.run([sys.executable, "-m", "services.detector"], cwd=REPO, text=True,
                           env=router.env(PADLAND_DETECTOR_BACKEND="fiducial"),

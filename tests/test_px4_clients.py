@@ -22,7 +22,7 @@ import time
 
 import pytest
 
-from tests.conftest import free_port
+from tests.conftest import SMALL_CAMERA, free_port
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -41,7 +41,7 @@ FLIGHT_TIMEOUT_S = 120.0
 def sim_env(offboard_port: int, gcs_port: int | None, **extra: str) -> dict[str, str]:
     env = dict(PADLAND_SIM_MAVLINK_CONNECTION=f"udpout:127.0.0.1:{offboard_port}",
                PADLAND_SIM_GCS_CONNECTION=(f"udpout:127.0.0.1:{gcs_port}" if gcs_port else ""),
-               PADLAND_SIM_CAMERA_WIDTH_PX="160", PADLAND_SIM_CAMERA_HEIGHT_PX="120")
+               PADLAND_SIM_SCENARIO_OVERRIDES=SMALL_CAMERA)
     env.update(extra)
     return env
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import free_port
+from tests.conftest import SMALL_CAMERA, free_port
 
 LAUNCHER = os.environ.get("PADLAND_PX4_SIH", "")
 INSTANCE = int(os.environ.get("PADLAND_PX4_SIH_INSTANCE", "8"))
@@ -223,8 +223,7 @@ def test_stand_in_answers_the_script_as_px4_does(services, px4_record) -> None:
     client = Client(port)
     try:
         services("sim", PADLAND_SIM_MAVLINK_CONNECTION=f"udpout:127.0.0.1:{port}",
-                 PADLAND_SIM_GCS_CONNECTION="", PADLAND_SIM_CAMERA_WIDTH_PX="160",
-                 PADLAND_SIM_CAMERA_HEIGHT_PX="120")
+                 PADLAND_SIM_GCS_CONNECTION="", PADLAND_SIM_SCENARIO_OVERRIDES=SMALL_CAMERA)
         stand_in = script(client)
     finally:
         client.close()

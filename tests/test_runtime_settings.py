@@ -95,3 +95,15 @@ def test_the_px4_sih_controller_defaults_are_controller_settings(monkeypatch) ->
     assert cfg.velocity_observer is True and cfg.velocity_observer_tau_s == 0.1
     assert cfg.touchdown is Touchdown.OFFBOARD and cfg.touchdown_descent_mps == 1.0
     assert cfg.land_when_overfilled is False
+
+
+def test_unknown_env_names_settings_that_no_field_takes() -> None:
+    """A retired or misspelt variable under a service's prefix is named, not silently dropped
+    (the bench once set PADLAND_SIM_CAMERA_RATE_HZ after the rate had moved into the scenario)."""
+    from services.runtime.service import unknown_env
+    from services.sim.settings import SimSettings
+
+    env = {"PADLAND_SIM_CAMERA_RATE_HZ": "30", "PADLAND_SIM_SEED": "3",
+           "PADLAND_SIM_SCENARIO_OVERRIDES": "{}", "PADLAND_DETECTOR_BACKEND": "auto",
+           "PADLAND_SIM_SEEED": "3", "HOME": "/root"}
+    assert unknown_env(SimSettings, env) == ["PADLAND_SIM_CAMERA_RATE_HZ", "PADLAND_SIM_SEEED"]

@@ -15,6 +15,7 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Mapping
 from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
@@ -74,6 +75,21 @@ def log_settings(log: logging.Logger, *settings: BaseModel) -> None:
         log.info("%s %s", type(s).__name__, json.dumps(s.model_dump(mode="json")))
 
 
+def unknown_env(settings_cls: type[BaseModel], environ: Mapping[str, str]) -> list[str]:
+    """Variables under the settings' env prefix that name none of its fields (sorted).
+
+    pydantic-settings ignores them; a misspelt or retired setting would then change nothing
+    without a word (``PADLAND_SIM_CAMERA_RATE_HZ`` went on being set for a session after the
+    camera's rate moved into the scenario).
+    """
+    prefix = str(settings_cls.model_config.get("env_prefix", "")).upper()
+    if not prefix:
+        return []
+    known = {prefix + name.upper() for name in settings_cls.model_fields}
+    return sorted(k for k in environ if k.upper().startswith(prefix)
+                  and k.upper().split("__")[0] not in known)
+
+
 def start_service(service: str, settings_cls: type[S], argv: list[str] | None = None
                   ) -> tuple[S, BusSettings, logging.Logger, threading.Event]:
     """The common start of every ``__main__``, in order.
@@ -88,6 +104,8 @@ def start_service(service: str, settings_cls: type[S], argv: list[str] | None = 
     settings = load_settings(settings_cls)
     bus_settings = load_settings(BusSettings)
     log = start_logging(service, bus_settings.log_level)
+    for name in unknown_env(settings_cls, os.environ):
+        log.warning("%s is not a %s setting: ignored", name, settings_cls.__name__)
     log_settings(log, bus_settings, settings)
     return settings, bus_settings, log, stop_on_signals()
 
