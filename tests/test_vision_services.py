@@ -47,7 +47,10 @@ def test_detector_and_tracker_processes(services, peer, router, recorders) -> No
     trk_status = recorders.record(keys.status_key(router.vehicle, "tracker"), ServiceStatus)
     # Sim clock, never ticking here (0 ns): the frames' sim-time stamps are within its
     # max_time_jump_s, where a wall clock would reject them as 56 years old.
-    detector = services("detector", PADLAND_CLOCK="sim")
+    # In line (as in lockstep): frames come as fast as they are answered, so a search on a
+    # worker thread could still be running at the 5th (test_detector_service.py covers that).
+    detector = services("detector", PADLAND_CLOCK="sim",
+                        PADLAND_DETECTOR_BACKGROUND_ACQUISITION="false")
     tracker = services("tracker", PADLAND_CLOCK="sim")
     period_ns = 50_000_000
     # Frames one at a time, each after the previous observation (the detector keeps only the
