@@ -1089,10 +1089,9 @@ class AutoBackend:
               else moved_by_prior(self._last_H, self.template_size_px, prior))
         return self.direct.refine(gray, H0, "auto/direct", self.params.direct_min_correlation)
 
-    def search_due(self, misses: int | None = None) -> bool:
-        """Step 3: whether this frame, ``misses`` frames after the last pad, gets a search."""
-        p = self.params
-        misses = self._misses if misses is None else misses
+    def search_due(self) -> bool:
+        """Step 3: whether this frame, after ``misses`` frames without the pad, gets a search."""
+        p, misses = self.params, self._misses
         lost = p.lost_search_after > 0 and misses >= p.lost_search_after
         return not lost or (misses - p.lost_search_after) % max(p.lost_search_period, 1) == 0
 
