@@ -462,29 +462,52 @@ class PolarMatcher:
 
     ANGLES = 360  # 1 deg steps
     RADII = 48
+    REMAP_ROWS = 600 * RADII  # polar images per cv2.remap call (maps have < 2**15 rows)
 
     def __init__(self, template_levels: list[np.ndarray]) -> None:
+        # Polar images are stored radius-major, (RADII, ANGLES): each row one radius over a full
+        # turn, so the circular correlation is a row-wise DFT (cv2.dft, DFT_ROWS).
+        self._w = (np.arange(self.RADII, dtype=np.float32) + 0.5)[:, None]  # area element ~ r
+        phi = 2.0 * math.pi / self.ANGLES * np.arange(self.ANGLES)[None, :]
+        rho = np.arange(self.RADII)[:, None] / self.RADII  # of the radius
+        self._unit = ((rho * np.cos(phi)).astype(np.float32)[None],
+                      (rho * np.sin(phi)).astype(np.float32)[None])
         # One polar template per template level (finest first): the image's disc is compared
         # with the level as sharp as the pad in the image (a sharp template against a small,
         # blurred pad scored 0.67 where the matching level scores ~0.8).
         self._levels = []
-        self._w = (np.arange(self.RADII) + 0.5)[None, :]  # area element ~ r
         for level in template_levels:
             th, tw = level.shape
-            polar = self._polar(level, ((tw - 1) / 2.0, (th - 1) / 2.0), 0.5 * min(tw, th))
+            polar = self._polars(level, np.array([((tw - 1) / 2.0, (th - 1) / 2.0)]),
+                                 np.array([0.5 * min(tw, th)]))[0]
             pt = polar - polar.mean()
-            self._levels.append((float(min(tw, th)), polar, np.conj(np.fft.rfft(pt, axis=0)),
+            self._levels.append((float(min(tw, th)), polar.T, cv2.dft(pt, flags=cv2.DFT_ROWS),
                                  float(np.sqrt((pt * pt * self._w).sum()))))
-        self.template = self._levels[0][1]
+        self.template = self._levels[0][1]  # (ANGLES, RADII), as _polar returns
 
     def _polar(self, img: np.ndarray, centre: tuple[float, float], radius: float) -> np.ndarray:
         """Polar image, rows = angle (0..2 pi, image x towards y), columns = radius, float32."""
-        # WARP_FILL_OUTLIERS: without it the samples outside the image are left as whatever
-        # memory the output got (measured: 19 different results of 20 calls near an edge),
-        # which made detections, hence lockstep landings, unrepeatable.
-        p = cv2.warpPolar(img, (self.RADII, self.ANGLES), centre, radius,
-                          cv2.INTER_LINEAR | cv2.WARP_POLAR_LINEAR | cv2.WARP_FILL_OUTLIERS)
-        return p.astype(np.float32)
+        return self._polars(img, np.array([centre], np.float64), np.array([radius]))[0].T
+
+    def _polars(self, img: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Polar images at several places, (N, RADII, ANGLES) float32, by one ``cv2.remap``.
+
+        The samples are ``cv2.warpPolar``'s (linear radius, r = j * radius / RADII); one remap
+        of stacked maps replaces N calls. Samples outside the image are 0 (a border left as it
+        was made results unrepeatable).
+        """
+        n = len(centres)
+        ux, uy = self._unit
+        k = np.asarray(radii, np.float32)[:, None, None]
+        cx, cy = (np.asarray(centres[:, i], np.float32)[:, None, None] for i in (0, 1))
+        mx = (ux * k + cx).reshape(-1, self.ANGLES)
+        my = (uy * k + cy).reshape(-1, self.ANGLES)
+        out = np.empty((n * self.RADII, self.ANGLES), np.uint8)
+        rows = self.REMAP_ROWS
+        for r0 in range(0, len(out), rows):
+            cv2.remap(img, mx[r0:r0 + rows], my[r0:r0 + rows], cv2.INTER_LINEAR,
+                      dst=out[r0:r0 + rows], borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return out.reshape(n, self.RADII, self.ANGLES).astype(np.float32)
 
     def rotation(self, gray: np.ndarray, centre: tuple[float, float], side_px: float
                  ) -> tuple[float, float]:
@@ -493,17 +516,47 @@ class PolarMatcher:
         Returns:
             (angle [rad] of the template x-axis in the image, NCC in [-1, 1]).
         """
-        i = 0
-        while i + 1 < len(self._levels) and self._levels[i][0] > 1.3 * side_px:
-            i += 1
-        _, _, tpl_fft, tpl_norm = self._levels[i]
-        pi = self._polar(gray, centre, 0.5 * side_px)
-        pi -= pi.mean()
-        corr = np.fft.irfft((np.fft.rfft(pi * self._w, axis=0) * tpl_fft).sum(axis=1),
-                            n=self.ANGLES)
-        k = int(np.argmax(corr))
-        norm = float(np.sqrt((pi * pi * self._w).sum())) * tpl_norm
-        return 2.0 * math.pi * k / self.ANGLES, float(corr[k] / max(norm, 1e-9))
+        return self.rotations(gray, [centre], [side_px])[0]
+
+    def rotations(self, gray: np.ndarray, centres: list[tuple[float, float]],
+                  sides_px: list[float]) -> list[tuple[float, float]]:
+        """:meth:`rotation` at several places at once: one remap, one row-wise DFT for all.
+
+        Measured: 25 places in 2.3 ms where 25 calls of one took 7 ms (numpy's FFT of a
+        strided axis, in complex128, was half of it).
+        """
+        if not centres:
+            return []
+        n = len(sides_px)
+        sides = np.asarray(sides_px, np.float64)
+        polars = self._polars(gray, np.asarray(centres, np.float64), 0.5 * sides)
+        polars -= polars.reshape(n, -1).mean(axis=1)[:, None, None]
+        weighted = polars * self._w
+        energy = np.sqrt((weighted * polars).reshape(n, -1).sum(axis=1))
+        spectra = cv2.dft(weighted.reshape(n * self.RADII, self.ANGLES), flags=cv2.DFT_ROWS)
+        # the template level as sharp as the pad in the image (see __init__)
+        levels = np.zeros(n, int)
+        for j, side_px in enumerate(sides):
+            while (levels[j] + 1 < len(self._levels)
+                   and self._levels[levels[j]][0] > 1.3 * side_px):
+                levels[j] += 1
+        out: list[tuple[float, float]] = [(0.0, 0.0)] * n
+        for i in np.unique(levels):
+            (idx,) = np.nonzero(levels == i)
+            _, _, tpl_spectrum, tpl_norm = self._levels[i]
+            mine = spectra.reshape(n, self.RADII, self.ANGLES)[idx].reshape(-1, self.ANGLES)
+            # Circular cross-correlation per radius (conjugate product of the packed spectra),
+            # summed over the radii (the packed format is linear), back to angles.
+            prod = cv2.mulSpectrums(mine, np.tile(tpl_spectrum, (len(idx), 1)),
+                                    cv2.DFT_ROWS, conjB=True)
+            corr = cv2.dft(prod.reshape(len(idx), self.RADII, self.ANGLES).sum(axis=1),
+                           flags=cv2.DFT_INVERSE | cv2.DFT_ROWS | cv2.DFT_REAL_OUTPUT
+                           | cv2.DFT_SCALE)
+            best = np.argmax(corr, axis=1)
+            for j, k, c in zip(idx, best, corr[np.arange(len(idx)), best], strict=True):
+                norm = float(energy[j]) * tpl_norm
+                out[j] = (2.0 * math.pi * int(k) / self.ANGLES, float(c / max(norm, 1e-9)))
+        return out
 
 
 class DirectBackend:
@@ -733,21 +786,24 @@ class GlobalBackend:
         cur = (ncc, angle, x, y, side_px)
         tries = [(f, True) for f in (0.75, 0.87, 1.0, 1.15, 1.3)]
         tries += [(f, False) for f in (0.87, 0.93, 1.0, 1.07)]
-        for f, recentre in tries:
-            tx, ty = self._recentre(gray, x, y, side_px * f) if recentre else (x, y)
-            a, n = self.polar.rotation(gray, (tx, ty), side_px * f)
+        places = [(self._recentre(gray, x, y, side_px * f) if recentre else (x, y), side_px * f)
+                  for f, recentre in tries]
+        found = self.polar.rotations(gray, [c for c, _ in places], [sz for _, sz in places])
+        for ((tx, ty), sz), (a, n) in zip(places, found, strict=True):
             if n > cur[0]:
-                cur = (n, a, tx, ty, side_px * f)
+                cur = (n, a, tx, ty, sz)
         step = max(0.5, 0.04 * cur[4])
         for _ in range(2):  # at most 2 rounds of 4 polar NCCs
             if step < 0.5:
                 break
             _, _, cx, cy, cs = cur
             moved = False
-            for dx, dy in ((-step, 0.0), (step, 0.0), (0.0, -step), (0.0, step)):
-                a, n = self.polar.rotation(gray, (cx + dx, cy + dy), cs)
+            moves = [(cx + dx, cy + dy) for dx, dy in
+                     ((-step, 0.0), (step, 0.0), (0.0, -step), (0.0, step))]
+            for (mx, my), (a, n) in zip(moves, self.polar.rotations(gray, moves, [cs] * 4),
+                                        strict=True):
                 if n > cur[0]:
-                    cur, moved = (n, a, cx + dx, cy + dy, cs), True
+                    cur, moved = (n, a, mx, my, cs), True
             if not moved:
                 step /= 2.0
         ncc, angle, x, y, side_px = cur
@@ -834,18 +890,22 @@ class GlobalBackend:
             side *= self.params.global_scale_step
         blobs = []
         if self.params.global_blobs:
+            places = []
             for x, y, side_px in self._blobs(frames[0]):
                 (ix, iy), = base.points_to_image(np.array([[x, y]]))
                 if lo_px <= side_px <= hi_px:
-                    angle, ncc = self.polar.rotation(gray, (float(ix), float(iy)), side_px / k)
-                    blobs.append((ncc, 0.0, float(ix), float(iy), side_px / k, angle, 1.0 / k))
+                    places.append((float(ix), float(iy), side_px / k))
+            found = self.polar.rotations(gray, [(x, y) for x, y, _ in places],
+                                         [sz for _, _, sz in places])
+            blobs = [(ncc, 0.0, x, y, sz, angle, 1.0 / k)
+                     for (x, y, sz), (angle, ncc) in zip(places, found, strict=True)]
             blobs.sort(reverse=True)
         # Rank the per-size peaks by the polar NCC at their best rotation (the radial NCC alone
         # is weak for pads whose rotation average is nearly flat), keep distinct places.
-        ranked = []
-        for score, x, y, side_px, cell_px in peaks:
-            angle, ncc = self.polar.rotation(gray, (x, y), side_px)
-            ranked.append((ncc, score, x, y, side_px, angle, cell_px))
+        found = self.polar.rotations(gray, [(x, y) for _, x, y, _, _ in peaks],
+                                     [side_px for _, _, _, side_px, _ in peaks])
+        ranked = [(ncc, score, x, y, side_px, angle, cell_px) for (score, x, y, side_px, cell_px),
+                  (angle, ncc) in zip(peaks, found, strict=True)]
         ranked.sort(reverse=True)
         if ranked and ranked[0][0] < self.params.global_min_polar_ncc:
             ranked = []
