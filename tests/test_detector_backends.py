@@ -25,6 +25,7 @@ import pytest
 from services.assets import DEFAULT_PAD_PATH, PHOTO_PAD_PATH, load_pad
 from services.detector.backends import (
     BACKEND_NAMES,
+    MAX_TEMPLATE_SIDE_PX,
     BackendParams,
     Prior,
     make_backend,
@@ -114,6 +115,21 @@ def test_backend_finds_the_rendered_pad(pads, renderers, kind, name):
         centroid, w_px, h_px, _ = observation_from_corners(truth)
         assert np.hypot(*(det.centroid_px - centroid)) <= tol_px
         assert abs(det.width_px - w_px) <= tol_px and abs(det.height_px - h_px) <= tol_px
+
+
+def test_a_huge_pad_image_is_worked_at_1024_px_and_found_as_precisely(pads, renderers):
+    # The sim draws the 512 px pad; the detector gets the same picture at 2400 px. The
+    # backends work at most 1024 px of it (square_template), and find the pad as well.
+    huge = cv2.resize(pads["default"], (2400, 2400), interpolation=cv2.INTER_CUBIC)
+    backend = make_backend("auto", huge)
+    assert backend.template_size_px == (MAX_TEMPLATE_SIDE_PX, MAX_TEMPLATE_SIDE_PX)
+    for height_m, yaw_rad in POSES:
+        image, truth = shot(renderers["default"], height_m, yaw_rad, (0.1, -0.1))
+        backend.reset()
+        det = backend.detect(image)
+        assert det.valid, f"at {height_m} m: {det.reason}"
+        err_px, _ = corner_error(det.corners_px, truth, SYMMETRIC_TURNS["default"])
+        assert err_px <= CORNER_TOL_PX["auto"], f"at {height_m} m: {err_px:.2f} px"
 
 
 @pytest.mark.parametrize("name", ["global", "auto"])

@@ -1213,16 +1213,24 @@ def make_backend(name: str, template_image: np.ndarray,
     return builders[name](square_template(template_image), params)
 
 
+MAX_TEMPLATE_SIDE_PX = 1024  # [px] a larger pad image is downscaled before anything uses it
+
+
 def square_template(image: np.ndarray) -> np.ndarray:
-    """The pad image stretched to a square, as the pad is (a square of ``pad_size_m``).
+    """The pad image as a square (the pad is one), at most ``MAX_TEMPLATE_SIDE_PX`` a side.
 
     The sim draws any pad image onto its square pad, and a printed pad is square: a 512x600
     photo or a 4:1 logo is seen square. The global search hypothesises similarities of the
     template, so a non-square template would be hypothesised with the wrong shape (a 600x512
-    photo was once "found" 222 px from its true corners at 3.5 m).
+    photo was once "found" 222 px from its true corners at 3.5 m). No backend uses more than
+    1024 px of the pad (ECC at most ``direct_max_template_px``; a 640x480 camera sees the pad
+    that large only when it overfills the view), but building one from a 2400 px photo raised
+    the detector's peak RSS by 34 MB.
     """
     h, w = image.shape[:2]
-    if h == w:
+    side = min(max(h, w), MAX_TEMPLATE_SIDE_PX)
+    if h == w == side:
         return image
-    side = max(h, w)
-    return cv2.resize(image, (side, side), interpolation=cv2.INTER_CUBIC)
+    smaller = side < max(h, w)
+    return cv2.resize(image, (side, side),
+                      interpolation=cv2.INTER_AREA if smaller else cv2.INTER_CUBIC)
