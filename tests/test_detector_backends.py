@@ -369,6 +369,39 @@ def test_auto_searches_every_nth_frame_once_lost_and_finds_the_pad_within_n(pads
     assert not auto.detect(empty).reason.startswith("lost for")
 
 
+def test_a_pad_lost_overfilling_the_view_is_searched_once_then_every_nth_frame(pads, renderers):
+    """Touchdown: the pad grows past the frame and the track is lost on a pad larger than it.
+
+    Truth from the renderer: at 0.3 m the pad's true side exceeds the frame's height, the
+    largest pad the global search looks for. The loss is searched once; then only every
+    ``lost_search_period``-th frame, without the ``lost_search_after`` frames of searching
+    every frame a brief loss gets.
+    """
+    params = BackendParams()
+    auto = make_backend("auto", pads["default"], params)
+    r = renderers["default"]
+    dets, truths = [], []
+    for height_m in np.linspace(0.8, 0.3, 51):  # 1 cm a frame: tracked all the way down
+        image, truth = shot(r, float(height_m), 0.3)
+        dets.append(auto.detect(image))
+        truths.append(truth)
+    assert all(d.valid for d in dets)
+    true_side_px = math.sqrt(cv2.contourArea(truths[-1].astype(np.float32)))
+    assert true_side_px > min(r.width_px, r.height_px)
+    on_ground, _ = shot(r, 0.05, 0.3)
+    searched = [not auto.detect(on_ground).reason.startswith("lost for")
+                for _ in range(2 * params.lost_search_period + 1)]
+    period = params.lost_search_period
+    assert searched == [k % period == 0 for k in range(len(searched))], searched
+    # A loss on a pad that fits in the view still gets lost_search_after frames of searching.
+    brief = make_backend("auto", pads["default"], params)
+    image, _ = shot(r, 3.5, 0.3)
+    assert brief.detect(image).valid
+    empty = pad_free_frames(pads["default"], 1)[0]
+    assert not any(brief.detect(empty).reason.startswith("lost for")
+                   for _ in range(params.lost_search_after))
+
+
 def gated(background: BackgroundAcquisition) -> threading.Event:
     """Hold every acquisition of ``background`` (the real one) until the event is set."""
     release = threading.Event()

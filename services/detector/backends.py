@@ -129,7 +129,11 @@ class BackendParams:
             view filled by the pad after touchdown, or the climb off the pad), longer than a
             camera period: searching every frame then delays every later frame. 0 disables.
         lost_search_period: see ``lost_search_after``; re-acquisition then waits at most
-            ``lost_search_period - 1`` frames.
+            ``lost_search_period - 1`` frames. A track lost while the pad was larger than the
+            frame's shorter side (it overfilled the view: at touchdown, 22 failed searches of
+            50-75 ms each in a trial) is throttled at once, after one search: the global
+            search looks for pads up to that size, so it can find the pad again only after a
+            climb.
     """
 
     feature: DetectorParams = field(default_factory=DetectorParams)
@@ -1111,11 +1115,13 @@ class AutoBackend:
             self.fiducial = None  # no markers in this pad: global acquisition only
         self._last_H: np.ndarray | None = None  # noqa: N815
         self._misses = 0  # frames in a row without the pad
+        self._throttle_from: int | None = None  # the miss at which an overfilling pad was lost
 
     def reset(self) -> None:
         """Forget the last homography: the next frame is a full acquisition."""
         self._last_H = None
         self._misses = 0
+        self._throttle_from = None
 
     @property
     def last_homography(self) -> np.ndarray | None:
@@ -1142,18 +1148,41 @@ class AutoBackend:
         return det
 
     def track(self, gray: np.ndarray, prior: Prior | None) -> Detection | None:
-        """Step 1: ECC from the last homography (moved by the prior); None without one."""
+        """Step 1: ECC from the last homography (moved by the prior); None without one.
+
+        A miss while the last pad was larger than the frame's shorter side starts the
+        lost-search throttle at once (see :class:`BackendParams`).
+        """
         if self._last_H is None:
             return None
         H0 = (self._last_H if prior is None  # noqa: N806
               else moved_by_prior(self._last_H, self.template_size_px, prior))
-        return self.direct.refine(gray, H0, "auto/direct", self.params.direct_min_correlation)
+        det = self.direct.refine(gray, H0, "auto/direct", self.params.direct_min_correlation)
+        if not det.valid and math.sqrt(_quad_area(project(
+                self._last_H, template_points(*self.template_size_px))[:4])) > min(gray.shape):
+            self._throttle_from = self._misses
+            det.reason = f"{det.reason} (the pad was larger than the view)"
+        return det
+
+    def _throttle_start(self) -> int | None:
+        """The miss from which searches are throttled (None: never)."""
+        after = self.params.lost_search_after
+        if after <= 0:
+            return None
+        return after if self._throttle_from is None else min(after, self._throttle_from)
+
+    @property
+    def throttled(self) -> bool:
+        """Whether the lost-search throttle applies to the next miss."""
+        start = self._throttle_start()
+        return start is not None and self._misses >= start
 
     def search_due(self) -> bool:
         """Step 3: whether this frame, after ``misses`` frames without the pad, gets a search."""
-        p, misses = self.params, self._misses
-        lost = p.lost_search_after > 0 and misses >= p.lost_search_after
-        return not lost or (misses - p.lost_search_after) % max(p.lost_search_period, 1) == 0
+        start = self._throttle_start()
+        if start is None or self._misses < start:
+            return True
+        return (self._misses - start) % max(self.params.lost_search_period, 1) == 0
 
     def acquire(self, gray: np.ndarray, prior: Prior | None,
                 last: np.ndarray | None) -> Detection:
@@ -1173,6 +1202,8 @@ class AutoBackend:
         """Take this frame's result: track from it next, or count a miss."""
         self._misses = 0 if det.valid else self._misses + 1
         self._last_H = det.homography if det.valid else None
+        if det.valid:
+            self._throttle_from = None
 
     def _acquisition_region(self, gray: np.ndarray, prior: Prior | None,
                             last: np.ndarray | None) -> tuple[SearchRegion | None, float | None]:

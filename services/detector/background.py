@@ -78,10 +78,9 @@ class BackgroundAcquisition:
         return miss
 
     def _search_due(self) -> bool:
-        p = self.backend.params
-        if self.backend.misses < p.lost_search_after or p.lost_search_after <= 0:
+        if not self.backend.throttled:
             return True
-        return self._since_search >= max(p.lost_search_period, 1)
+        return self._since_search >= max(self.backend.params.lost_search_period, 1)
 
     def wait_idle(self, timeout_s: float | None = None) -> None:
         """Block until the running acquisition, if any, has ended (its result is kept)."""
