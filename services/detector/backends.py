@@ -526,8 +526,8 @@ class PolarMatcher:
                   sides_px: list[float]) -> list[tuple[float, float]]:
         """:meth:`rotation` at several places at once: one remap, one row-wise DFT for all.
 
-        Measured: 25 places in 2.3 ms where 25 calls of one took 7 ms (numpy's FFT of a
-        strided axis, in complex128, was half of it).
+        Measured: 25 places in 2.6 ms where 25 one-place calls of ``warpPolar`` and numpy's
+        FFT (along a strided axis, in complex128) took 4.5 ms.
         """
         if not centres:
             return []
