@@ -37,6 +37,10 @@ services:
     command: ["padland", "run", "detector"]
     environment:
       <<: *env
+      # glibc keeps a malloc arena per thread (the search worker, Zenoh's). Two arenas: peak
+      # RSS 134-137 MB instead of 144 MB in a real-time landing, at the same latency (bench: 137-142
+      # against 142-147 MB).
+      MALLOC_ARENA_MAX: ${MALLOC_ARENA_MAX:-2}
     depends_on: [router]
 
   tracker:

@@ -91,7 +91,7 @@ def test_launcher_runs_the_declared_commands_with_the_declared_environment() -> 
 
 
 def test_service_environment_names_real_settings() -> None:
-    """Every PADLAND_* variable the file sets is read by some settings class."""
+    """Every variable the file sets is read by some settings class (or, named, by glibc)."""
     from services.camera.settings import CameraSettings
     from services.controller.settings import ControllerSettings
     from services.detector.settings import DetectorSettings
@@ -106,9 +106,10 @@ def test_service_environment_names_real_settings() -> None:
                 RouterSettings, BusSettings, SimSettings, TrackerSettings):
         prefix = cls.model_config["env_prefix"]
         known |= {(prefix + f).upper() for f in cls.model_fields}
+    runtime = {"MALLOC_ARENA_MAX"}  # read by glibc, not by a settings class
     for name, spec in load_compose(COMPOSE, {}).items():
         for var in spec.environment:
-            assert var in known, f"{name}: {var} is read by no settings class"
+            assert var in known | runtime, f"{name}: {var} is read by no settings class"
 
 
 def test_interpolation_rules() -> None:
