@@ -496,9 +496,10 @@ class PolarMatcher:
     def _polars(self, img: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
         """Polar images at several places, (N, RADII, ANGLES) float32, by one ``cv2.remap``.
 
-        The samples are ``cv2.warpPolar``'s (linear radius, r = j * radius / RADII); one remap
-        of stacked maps replaces N calls. Samples outside the image are 0 (a border left as it
-        was made results unrepeatable).
+        Sampled as ``cv2.warpPolar`` does (linear radius, r = j * radius / RADII; its maps round
+        differently: a few samples of 17280 differ by one grey level, the NCCs by < 1e-4); one
+        remap of stacked maps replaces N calls. Samples outside the image are 0 (a border left
+        as it was made results unrepeatable).
         """
         n = len(centres)
         ux, uy = self._unit
