@@ -258,11 +258,12 @@ def up_px4_sih(tmp_path: Path, env: dict[str, str]) -> dict:
 def test_landing_target_lands_real_px4_sih(tmp_path: Path) -> None:
     """``padland up --autopilot px4-sih`` with LANDING_TARGET: PX4's own precision land."""
     data = up_px4_sih(tmp_path, {**os.environ, "PADLAND_GATEWAY_LANDING_MODE": "landing_target"})
-    # PX4 SIH's precision land ended 0.13, 0.23, 0.40, 0.43, 0.43 and (in a full suite run)
-    # 0.71 m from the pad here (0.53-0.68 m before the target took the rangefinder's height;
-    # docs/px4.md): PX4 flies its own estimate, whose velocity is off by 0.12-0.30 m/s. This
-    # bound catches a broken target (a wrong frame or sign lands metres off), not the 10 cm.
-    assert data["position_error_m"] < 1.0, data
+    # PX4 SIH's precision land ended 0.13-0.71 m from the pad here with PX4's EKF defaults, and
+    # 0.076 and 0.118 m with PX4_SIH_PARAM_DEFAULTS (docs/px4.md). PX4 lands on its own
+    # estimate: on targets from SIH's truth (no camera at all) it ended 0.03-0.36 m off in 16
+    # runs. This bound catches a broken target (a wrong frame or sign lands metres off) and a
+    # return to the old estimator settings, not the 10 cm.
+    assert data["position_error_m"] < 0.5, data
     assert data["services"]["gateway"]["landing_targets_sent"] > 20
 
 

@@ -97,6 +97,28 @@ def test_the_px4_sih_controller_defaults_are_controller_settings(monkeypatch) ->
     assert cfg.land_when_overfilled is False
 
 
+def test_px4_sih_is_started_with_its_ekf_parameters_unless_the_user_set_them(
+        tmp_path, monkeypatch) -> None:
+    """The PX4 launcher gets PX4_SIH_PARAM_DEFAULTS; a PX4_PARAM_ of the user's own wins."""
+    from services.launcher.up import PX4_SIH_PARAM_DEFAULTS, UpOptions, start_px4
+
+    seen = tmp_path / "env.txt"
+    launcher = tmp_path / "px4-launcher"  # answers start N like ../shared/px4-sitl/px4-sih
+    launcher.write_text(f"#!/bin/sh\nenv > {seen}\necho started $1 $2\n")
+    launcher.chmod(0o755)
+    assert set(PX4_SIH_PARAM_DEFAULTS) == {"PX4_PARAM_EKF2_ACC_NOISE",
+                                           "PX4_PARAM_EKF2_GYR_NOISE"}
+    opts = UpOptions(compose_file=tmp_path / "unused.yml", px4_launcher=launcher)
+    start_px4(opts, 3, out=lambda s: None)
+    env = dict(line.split("=", 1) for line in seen.read_text().splitlines() if "=" in line)
+    assert (env["PX4_PARAM_EKF2_ACC_NOISE"], env["PX4_PARAM_EKF2_GYR_NOISE"]) == ("1.0", "0.1")
+    assert env["PX4_CLEAN"] == "1"
+    monkeypatch.setenv("PX4_PARAM_EKF2_ACC_NOISE", "0.35")  # PX4's own default, by choice
+    start_px4(opts, 3, out=lambda s: None)
+    env = dict(line.split("=", 1) for line in seen.read_text().splitlines() if "=" in line)
+    assert (env["PX4_PARAM_EKF2_ACC_NOISE"], env["PX4_PARAM_EKF2_GYR_NOISE"]) == ("0.35", "0.1")
+
+
 def test_unknown_env_names_settings_that_no_field_takes() -> None:
     """A retired or misspelt variable under a service's prefix is named, not silently dropped
     (the bench once set PADLAND_SIM_CAMERA_RATE_HZ after the rate had moved into the scenario)."""

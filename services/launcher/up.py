@@ -101,6 +101,21 @@ PX4_SIH_CONTROLLER_DEFAULTS = {
 }
 
 
+# PX4 parameters for SIH (unless set in the environment), passed to the launcher as
+# PX4_PARAM_<NAME> (../shared/px4-sitl/px4-sih applies them after the airframe; a launcher of
+# your own may read them too). This build's SIH adds IMU noise while the motors run: HIGHRES_IMU
+# read an accelerometer sigma of 0.4 / 1.2-2.7 m/s^2 (x / y) armed against 0.1-0.5 disarmed,
+# while EKF2 assumes 0.35 m/s^2 and 0.015 rad/s. With the defaults PX4's yaw estimate ran
+# 4-49 deg off SIH's truth in flight and its position wandered; a precision land on perfect
+# targets (SIH's truth) ended 0.12-0.61 m off (9 runs, mean 0.40 m). With these (the
+# parameters' maxima), yaw stayed within 6 deg and 16 such landings ended 0.03-0.36 m off
+# (mean 0.16 m). docs/px4.md, "PX4 SIH's estimator".
+PX4_SIH_PARAM_DEFAULTS = {
+    "PX4_PARAM_EKF2_ACC_NOISE": "1.0",
+    "PX4_PARAM_EKF2_GYR_NOISE": "0.1",
+}
+
+
 @dataclass
 class UpOptions:
     """What ``padland up`` was asked to do."""
@@ -178,8 +193,9 @@ def start_px4(opts: UpOptions, instance: int, out: Callable[[str], None]) -> Non
         ComposeError: PX4 did not start.
     """
     launcher = opts.px4_launcher
+    env = {**PX4_SIH_PARAM_DEFAULTS, **os.environ, "PX4_CLEAN": "1"}
     proc = subprocess.run([str(launcher), "start", str(instance)], capture_output=True, text=True,
-                          timeout=120, env={**os.environ, "PX4_CLEAN": "1"})
+                          timeout=120, env=env)
     if proc.returncode != 0:
         raise ComposeError(f"{launcher} start {instance} failed: {proc.stdout}{proc.stderr}")
     out(f"  PX4 SIH instance {instance} ready: offboard link UDP {14540 + instance}, "
