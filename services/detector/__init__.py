@@ -18,7 +18,7 @@ Settings (env ``PADLAND_DETECTOR_``, YAML section ``detector``; defaults in :mod
     ratio 0.75, min_matches 8, min_inliers 8, ransac_reproj_px 4.0, max_features 0
     (= unlimited for SIFT), sift_contrast_threshold 0.08, robust_method magsac | ransac,
     min_area_frac 0.0005, max_area_frac 16, max_aspect 3, min_interior_angle_deg 50,
-    template_max_side_px 640; region of interest roi_margin_frac 0.6, track_pad_px 160; ECC
+    template_max_side_px 640; region of interest roi_margin_frac 0.6, track_pad_px 120; ECC
     direct_min_correlation 0.8, global_min_correlation 0.8; fiducial_dictionary
     DICT_APRILTAG_36h11, fiducial_ids () (= every marker in the template); prior_max_age_s 0.5.
 

@@ -80,7 +80,10 @@ class BackendParams:
         feature: the feature backend's parameters (its ``limits`` apply to every backend).
         roi_margin_frac: region of interest margin on each side, fraction of the pad's size.
         roi_min_side_px: smallest region of interest side [px].
-        track_pad_px: a region is downscaled so that the pad spans at most this [px].
+        track_pad_px: a region is downscaled so that the pad spans at most this [px] (its
+            bounding box). 120 against 160: ECC tracking takes about half the time below 1.5 m
+            (0.6 m: 3.1-5.2 against 6.9-9.4 ms a frame, 3 pads) for centroid errors within
+            0.03 px at 0.6-2 m (0.19-0.21 against 0.07-0.12 px at 0.4 m).
         direct_min_correlation: ECC correlation below which ``direct`` says invalid.
         direct_max_iterations: ECC iterations per pyramid level.
         direct_eps: ECC convergence threshold (change of the warp).
@@ -139,7 +142,7 @@ class BackendParams:
     feature: DetectorParams = field(default_factory=DetectorParams)
     roi_margin_frac: float = 0.6
     roi_min_side_px: int = 96
-    track_pad_px: float = 160.0
+    track_pad_px: float = 120.0
     direct_min_correlation: float = 0.8
     direct_max_iterations: int = 40
     direct_eps: float = 1e-3
@@ -253,8 +256,9 @@ class FeatureBackend:
                if prior.homography is not None else prior_corners(prior))
         return SearchRegion.around(pts, image_w, image_h, self.params.roi_margin_frac,
                                    self.params.roi_min_side_px,
-                                   # SIFT finds the pad from ~60 px: keep it well above that.
-                                   max(2.0 * self.params.track_pad_px, 240.0))
+                                   # SIFT finds the pad from ~60 px: keep it well above that
+                                   # (320 px: what it was before track_pad_px went to 120).
+                                   max(2.0 * self.params.track_pad_px, 320.0))
 
     def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
         """Detect the pad, in the region around ``prior`` if given (see :meth:`region`)."""

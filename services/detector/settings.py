@@ -37,7 +37,7 @@ class DetectorSettings(ServiceSettings):
     matcher: Literal["bf", "flann"] = "bf"
     template_max_side_px: int = Field(default=640, ge=64)
     roi_margin_frac: float = Field(default=0.6, ge=0.0)
-    track_pad_px: float = Field(default=160.0, ge=32.0)
+    track_pad_px: float = Field(default=120.0, ge=32.0)
     direct_min_correlation: float = Field(default=0.8, gt=0.0, lt=1.0)
     global_min_correlation: float = Field(default=0.8, gt=0.0, lt=1.0)
     fiducial_dictionary: str = "DICT_APRILTAG_36h11"
