@@ -374,8 +374,8 @@ def test_a_pad_lost_overfilling_the_view_is_searched_once_then_every_nth_frame(p
 
     Truth from the renderer: at 0.3 m the pad's true side exceeds the frame's height, the
     largest pad the global search looks for. The loss is searched once; then only every
-    ``lost_search_period``-th frame, without the ``lost_search_after`` frames of searching
-    every frame a brief loss gets.
+    ``overfill_search_period``-th frame (longer than a brief loss's ``lost_search_period``),
+    without the ``lost_search_after`` frames of searching every frame a brief loss gets.
     """
     params = BackendParams()
     auto = make_backend("auto", pads["default"], params)
@@ -389,9 +389,10 @@ def test_a_pad_lost_overfilling_the_view_is_searched_once_then_every_nth_frame(p
     true_side_px = math.sqrt(cv2.contourArea(truths[-1].astype(np.float32)))
     assert true_side_px > min(r.width_px, r.height_px)
     on_ground, _ = shot(r, 0.05, 0.3)
+    period = params.overfill_search_period
+    assert period > params.lost_search_period
     searched = [not auto.detect(on_ground).reason.startswith("lost for")
-                for _ in range(2 * params.lost_search_period + 1)]
-    period = params.lost_search_period
+                for _ in range(2 * period + 1)]
     assert searched == [k % period == 0 for k in range(len(searched))], searched
     # A loss on a pad that fits in the view still gets lost_search_after frames of searching.
     brief = make_backend("auto", pads["default"], params)

@@ -137,6 +137,10 @@ class BackendParams:
             50-75 ms each in a trial) is throttled at once, after one search: the global
             search looks for pads up to that size, so it can find the pad again only after a
             climb.
+        overfill_search_period: the search period after such an overfill loss instead of
+            ``lost_search_period`` (10: every 0.5 s at 20 FPS). Those searches cannot succeed
+            before a climb of several tenths of a metre (the retry's), and each costs a
+            global search (60-150 ms), the lockstep touchdown's largest cost.
     """
 
     feature: DetectorParams = field(default_factory=DetectorParams)
@@ -165,6 +169,7 @@ class BackendParams:
     fiducial_refine: bool = True
     lost_search_after: int = 10
     lost_search_period: int = 4
+    overfill_search_period: int = 10
 
 
 class Backend(Protocol):
@@ -1148,7 +1153,7 @@ class AutoBackend:
                 det = self.acquire(gray, prior, last)
             else:
                 det = Detection(False, f"lost for {self._misses} frames: searching every "
-                                f"{self.params.lost_search_period}th frame", backend=self.name)
+                                f"{self.search_period}th frame", backend=self.name)
         self.settle(det)
         return det
 
@@ -1182,12 +1187,19 @@ class AutoBackend:
         start = self._throttle_start()
         return start is not None and self._misses >= start
 
+    @property
+    def search_period(self) -> int:
+        """Frames between throttled searches: longer after a loss on a pad overfilling the view."""
+        period = (self.params.lost_search_period if self._throttle_from is None
+                  else self.params.overfill_search_period)
+        return max(period, 1)
+
     def search_due(self) -> bool:
         """Step 3: whether this frame, after ``misses`` frames without the pad, gets a search."""
         start = self._throttle_start()
         if start is None or self._misses < start:
             return True
-        return (self._misses - start) % max(self.params.lost_search_period, 1) == 0
+        return (self._misses - start) % self.search_period == 0
 
     def acquire(self, gray: np.ndarray, prior: Prior | None,
                 last: np.ndarray | None) -> Detection:

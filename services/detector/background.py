@@ -28,7 +28,7 @@ class BackgroundAcquisition:
 
     Per frame: adopt a finished acquisition (if the track is still lost); track; on a miss,
     start an acquisition on this frame unless one runs or the lost-search throttle
-    (``lost_search_after`` / ``lost_search_period``, counted in frames since the last search
+    (``lost_search_after`` / ``search_period``, counted in frames since the last search
     started) says wait; answer invalid. While an acquisition runs nothing tracks, so the
     worker and this thread never share the backend's state.
 
@@ -68,8 +68,7 @@ class BackgroundAcquisition:
         elif self._pending is not None:
             reason = "acquisition running"
         else:
-            reason = (f"lost: searching every {self.backend.params.lost_search_period}th "
-                      "frame")
+            reason = f"lost: searching every {self.backend.search_period}th frame"
         if det is not None:  # the track was lost on this frame: say how
             reason = f"{det.reason}; {reason}"
         miss = Detection(False, reason, backend=self.name,
@@ -80,7 +79,7 @@ class BackgroundAcquisition:
     def _search_due(self) -> bool:
         if not self.backend.throttled:
             return True
-        return self._since_search >= max(self.backend.params.lost_search_period, 1)
+        return self._since_search >= self.backend.search_period
 
     def wait_idle(self, timeout_s: float | None = None) -> None:
         """Block until the running acquisition, if any, has ended (its result is kept)."""
