@@ -92,7 +92,8 @@ BACKOFF_MAX_S = 8.0  # [s] the back-off doubles per restart up to this
 # seconds; the velocity observer cancels that over the pad, the touchdown stays in OFFBOARD
 # (AUTO.LAND would fly the drifting estimate); a pad lost after it overfilled the view is
 # searched for again instead of landed on blind (``land_when_overfilled``, now off by default
-# everywhere). OFFBOARD landings, 7 runs: 0.39-15.3 cm.
+# everywhere). OFFBOARD landings, 7 runs: 0.39-15.3 cm; 5 more with PX4_SIH_PARAM_DEFAULTS:
+# 0.5-6.3 cm.
 PX4_SIH_CONTROLLER_DEFAULTS = {
     "PADLAND_CONTROLLER_VELOCITY_OBSERVER": "true",
     "PADLAND_CONTROLLER_VELOCITY_OBSERVER_TAU_S": "0.1",
