@@ -276,6 +276,6 @@ def test_offboard_lands_real_px4_sih_near_the_centre(tmp_path: Path) -> None:
                                  if k not in PX4_SIH_CONTROLLER_DEFAULTS})
     # Measured here, 7 runs: 4.0, 1.8, 0.97, 0.39, 6.7, 0.9 cm and, in a full suite run, 15.3 cm
     # (without these settings 0.15-0.33 m: PX4's velocity estimate is off by 0.12-0.30 m/s,
-    # docs/px4.md); with PX4_SIH_PARAM_DEFAULTS too, 5 runs: 0.5-6.3 cm. This bound catches a
-    # regression to those.
-    assert data["position_error_m"] < 0.25, data
+    # docs/px4.md); with PX4_SIH_PARAM_DEFAULTS too, 5 runs: 0.5-6.3 cm. This bound (the worst
+    # run before those parameters) catches a regression to the old estimator settings.
+    assert data["position_error_m"] < 0.15, data

@@ -106,6 +106,8 @@ def test_px4_sih_is_started_with_its_ekf_parameters_unless_the_user_set_them(
     launcher = tmp_path / "px4-launcher"  # answers start N like ../shared/px4-sitl/px4-sih
     launcher.write_text(f"#!/bin/sh\nenv > {seen}\necho started $1 $2\n")
     launcher.chmod(0o755)
+    for key in PX4_SIH_PARAM_DEFAULTS:  # a value of the caller's own would win
+        monkeypatch.delenv(key, raising=False)
     assert set(PX4_SIH_PARAM_DEFAULTS) == {"PX4_PARAM_EKF2_ACC_NOISE",
                                            "PX4_PARAM_EKF2_GYR_NOISE"}
     opts = UpOptions(compose_file=tmp_path / "unused.yml", px4_launcher=launcher)

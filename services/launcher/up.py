@@ -105,7 +105,7 @@ PX4_SIH_CONTROLLER_DEFAULTS = {
 # PX4 parameters for SIH (unless set in the environment), passed to the launcher as
 # PX4_PARAM_<NAME> (../shared/px4-sitl/px4-sih applies them after the airframe; a launcher of
 # your own may read them too). This build's SIH adds IMU noise while the motors run: HIGHRES_IMU
-# read an accelerometer sigma of 0.4 / 1.2-2.7 m/s^2 (x / y) armed against 0.1-0.5 disarmed,
+# read an accelerometer sigma of 0.36-0.79 / 1.2-2.7 m/s^2 (x / y) armed, 0.1-0.2 / 0.2-0.5 off,
 # while EKF2 assumes 0.35 m/s^2 and 0.015 rad/s. With the defaults PX4's yaw estimate ran
 # 4-49 deg off SIH's truth in flight and its position wandered; a precision land on perfect
 # targets (SIH's truth) ended 0.12-0.61 m off (9 runs, mean 0.40 m). With these (the
