@@ -243,3 +243,37 @@ def test_landing_target_inverts_the_sim_cameras_projection(yaw_rad: float, roll_
     assert (t.frame, t.position_valid, t.time_usec) == (1, 1, 12_345_000)  # PX4: LOCAL_NED only
     _, camera = camera_pose(vehicle, yaw_rad, mounting, roll_rad, pitch_rad)
     assert t.distance == pytest.approx(float(np.linalg.norm(pad[0] - camera)), rel=1e-6)
+
+
+@pytest.mark.parametrize("lead_s", [0.0, 1 / 0.95])
+def test_landing_target_lead_cancels_the_autopilots_velocity_estimate_error(lead_s: float
+                                                                             ) -> None:
+    """A position loop flying its *estimated* velocity settles ``c / K`` off; the lead removes it.
+
+    The autopilot is a hand model of PX4's: ``v_sp = K (target - p_est)`` with K = MPC_XY_P
+    (0.95), which its velocity loop reaches in the estimate, while the estimate runs ``c`` fast:
+    the vehicle truly moves at ``v_sp - c``. The pad is seen exactly (its true offset, added to
+    the estimated position, as the gateway does). Without the lead the vehicle comes to rest
+    ``c / K`` from the pad, that loop's steady state (0.235 m for c = (0.2, -0.1) m/s); with
+    ``lead_s = 1 / K`` on it.
+    """
+    from services.controller.velocity_observer import VelocityObserver
+    from services.gateway.landing_target import PadFix, TargetLead
+
+    gain, c = 0.95, (0.2, -0.1)  # MPC_XY_P; the estimate's velocity error (north, east) [m/s]
+    lead = TargetLead(lead_s, VelocityObserver(tau_s=0.2, max_mps=0.3))
+    pad, true_pos, est_pos, v_est = (0.5, -0.3), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)
+    dt_s = 1 / 30  # one tracked frame
+    for k in range(30 * 40):
+        fix = PadFix(est_pos[0] + pad[0] - true_pos[0], est_pos[1] + pad[1] - true_pos[1], 0.0,
+                     0.0, 0.0, 3.0)
+        fix = lead.lead(round(k * dt_s * 1e9), fix, est_pos, v_est)
+        v_est = (gain * (fix.north_m - est_pos[0]), gain * (fix.east_m - est_pos[1]))
+        est_pos = (est_pos[0] + v_est[0] * dt_s, est_pos[1] + v_est[1] * dt_s)
+        true_pos = (true_pos[0] + (v_est[0] - c[0]) * dt_s, true_pos[1] + (v_est[1] - c[1]) * dt_s)
+    error_m = math.hypot(true_pos[0] - pad[0], true_pos[1] - pad[1])
+    if lead_s:
+        assert error_m < 0.005
+        assert (lead.observer.north_mps, lead.observer.east_mps) == pytest.approx(c, abs=1e-3)
+    else:
+        assert error_m == pytest.approx(math.hypot(*c) / gain, rel=0.01)

@@ -108,12 +108,14 @@ def test_px4_sih_is_started_with_its_ekf_parameters_unless_the_user_set_them(
     launcher.chmod(0o755)
     for key in PX4_SIH_PARAM_DEFAULTS:  # a value of the caller's own would win
         monkeypatch.delenv(key, raising=False)
-    assert set(PX4_SIH_PARAM_DEFAULTS) == {"PX4_PARAM_EKF2_ACC_NOISE",
-                                           "PX4_PARAM_EKF2_GYR_NOISE"}
+    assert set(PX4_SIH_PARAM_DEFAULTS) == {
+        "PX4_PARAM_EKF2_ACC_NOISE", "PX4_PARAM_EKF2_GYR_NOISE", "PX4_PARAM_IMU_GYRO_RATEMAX",
+        "PX4_PARAM_IMU_INTEG_RATE"}
     opts = UpOptions(compose_file=tmp_path / "unused.yml", px4_launcher=launcher)
     start_px4(opts, 3, out=lambda s: None)
     env = dict(line.split("=", 1) for line in seen.read_text().splitlines() if "=" in line)
     assert (env["PX4_PARAM_EKF2_ACC_NOISE"], env["PX4_PARAM_EKF2_GYR_NOISE"]) == ("1.0", "0.1")
+    assert (env["PX4_PARAM_IMU_GYRO_RATEMAX"], env["PX4_PARAM_IMU_INTEG_RATE"]) == ("1000", "1000")
     assert env["PX4_CLEAN"] == "1"
     monkeypatch.setenv("PX4_PARAM_EKF2_ACC_NOISE", "0.35")  # PX4's own default, by choice
     start_px4(opts, 3, out=lambda s: None)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import random
 import subprocess
 import sys
 import time
@@ -64,10 +65,13 @@ class Px4Sih:
         e, tr = self.est, self.truth
         if t == "LOCAL_POSITION_NED":
             e["pos"], e["ms"] = (msg.x, msg.y, msg.z), msg.time_boot_ms
+            e["vel"] = (msg.vx, msg.vy, msg.vz)
+        elif t == "EXTENDED_SYS_STATE":
+            e["landed"] = msg.landed_state
         elif t == "ATTITUDE":
             e["yaw"] = msg.yaw
         elif t == "POSITION_TARGET_LOCAL_NED":
-            e["sp"] = (msg.x, msg.y)
+            e["sp"], e["sp_vel"] = (msg.x, msg.y), (msg.vx, msg.vy)
         elif t == "DISTANCE_SENSOR":
             e["range"] = msg.current_distance / 100
         elif t == "GLOBAL_POSITION_INT":
@@ -82,6 +86,8 @@ class Px4Sih:
             tr["e"] = (math.radians(lon - tr["lon0"]) * EARTH_RADIUS_M
                        * math.cos(math.radians(tr["lat0"])))
             tr["yaw"] = quat_yaw(msg.attitude_quaternion)
+            tr["vel"] = (msg.vx / 100, msg.vy / 100, msg.vz / 100)
+            tr["q"] = tuple(msg.attitude_quaternion)
 
     def command(self, cmd: int, *params: float) -> None:
         """COMMAND_LONG ``cmd`` with up to 7 params (the rest 0)."""
@@ -90,7 +96,8 @@ class Px4Sih:
 
 
 def fly(px4: Px4Sih, pad_offset: tuple[float, float], jump_m: float, lost_below_m: float,
-        verbose: bool) -> float:
+        verbose: bool, log=None, ev_vel_sigma: float = 0.0, ev_pos_sigma: float = 0.0,
+        lead_s: float = 0.0, lead_tau_s: float = 0.1) -> float:
     """Take off, precision-land on the pad; the true touchdown error [m]."""
     px4.pump(3)
     px4.link.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
@@ -114,6 +121,7 @@ def fly(px4: Px4Sih, pad_offset: tuple[float, float], jump_m: float, lost_below_
     px4.pump(2)
     px4.command(23)  # PX4's NAV_PRECLAND: AUTO.PRECLAND
     t0, last_print, extra_n = time.time(), 0.0, 0.0
+    bias, last_t = [0.0, 0.0], time.time()
     while time.time() - t0 < 60 and e.get("armed"):
         px4.pump(0.05)
         dn, de = pad[0] - tr["n"], pad[1] - tr["e"]
@@ -126,18 +134,61 @@ def fly(px4: Px4Sih, pad_offset: tuple[float, float], jump_m: float, lost_below_
             print(f"  target moved {jump_m} m north at {height:.2f} m")
         tn = e["pos"][0] + ce * fwd - se * right + extra_n
         te = e["pos"][1] + se * fwd + ce * right
+        if lead_s:  # PX4's velocity-estimate error, low-passed, turned into a target lead
+            now = time.time()
+            g, last_t = min((now - last_t) / lead_tau_s, 1.0), now
+            for i in (0, 1):
+                bias[i] += g * (e["vel"][i] - tr["vel"][i] - bias[i])
+            tn, te = tn + lead_s * bias[0], te + lead_s * bias[1]
         if lost_below_m < height < 100:
             px4.link.mav.landing_target_send(
                 e["ms"] * 1000, 0, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 0, 0, 0, 0, 0, tn, te,
                 e["pos"][2] + height, [1, 0, 0, 0],
                 mavutil.mavlink.LANDING_TARGET_TYPE_VISION_FIDUCIAL, 1)
-        if verbose and time.time() - last_print > 0.5:
+        if ev_vel_sigma and lost_below_m < height < 100:
+            # the true velocity in the body frame (FRD), as a camera tracking the pad would give it
+            w, x, y, z = tr["q"]
+            vn, ve, vd = tr["vel"]
+            r = ((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)),
+                 (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)),
+                 (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
+            vb = [r[i][0] * vn + r[i][1] * ve + r[i][2] * vd + random.gauss(0, ev_vel_sigma)
+                  for i in range(3)]
+            cov = [nan] * 21
+            cov[0] = cov[6] = cov[11] = ev_vel_sigma ** 2
+            px4.link.mav.odometry_send(
+                e["ms"] * 1000, mavutil.mavlink.MAV_FRAME_LOCAL_FRD,
+                mavutil.mavlink.MAV_FRAME_BODY_FRD, nan, nan, nan, [nan, nan, nan, nan],
+                vb[0], vb[1], vb[2], nan, nan, nan,
+                [nan] * 21, cov, 0, mavutil.mavlink.MAV_ESTIMATOR_TYPE_VISION, 0)
+        if ev_pos_sigma and lost_below_m < height < 100:
+            # the vehicle in a frame at the pad, north-aligned with PX4's yaw: minus the offset
+            cov = [nan] * 21
+            cov[0] = cov[6] = cov[11] = ev_pos_sigma ** 2
+            px4.link.mav.odometry_send(
+                e["ms"] * 1000, mavutil.mavlink.MAV_FRAME_LOCAL_NED,
+                mavutil.mavlink.MAV_FRAME_BODY_FRD,
+                e["pos"][0] - tn + random.gauss(0, ev_pos_sigma),
+                e["pos"][1] - te + random.gauss(0, ev_pos_sigma), -height, [nan, nan, nan, nan],
+                nan, nan, nan, nan, nan, nan, cov, [nan] * 21, 0,
+                mavutil.mavlink.MAV_ESTIMATOR_TYPE_VISION, 0)
+        if log is not None:
+            sp, spv = e.get("sp", (nan, nan)), e.get("sp_vel", (nan, nan))
+            log.write(",".join(f"{v:.4f}" for v in (
+                time.time() - t0, height, tr["n"] - pad[0], tr["e"] - pad[1],
+                e["pos"][0] - tr["n"], e["pos"][1] - tr["e"], tn - e["pos"][0], te - e["pos"][1],
+                sp[0] - e["pos"][0], sp[1] - e["pos"][1], spv[0], spv[1], e["vel"][0], e["vel"][1],
+                tr["vel"][0], tr["vel"][1], e.get("landed", 0))) + "\n")
+        if verbose and time.time() - last_print > (0.5 if height > 1.2 else 0.15):
             last_print = time.time()
             sp = e.get("sp", (nan, nan))
             print(f"  t {time.time() - t0:5.1f} s  h {height:5.2f} m  true error "
                   f"({-dn:+.3f}, {-de:+.3f}) m  PX4 setpoint - position "
                   f"({sp[0] - e['pos'][0]:+.3f}, {sp[1] - e['pos'][1]:+.3f}) m  yaw error "
-                  f"{math.degrees(e['yaw'] - tr['yaw']):+5.1f} deg")
+                  f"{math.degrees(e['yaw'] - tr['yaw']):+5.1f} deg  v est-true "
+                  f"({e['vel'][0] - tr['vel'][0]:+.2f}, {e['vel'][1] - tr['vel'][1]:+.2f}) "
+                  f"v ({tr['vel'][0]:+.2f}, {tr['vel'][1]:+.2f}, {tr['vel'][2]:+.2f}) "
+                  f"landed {e.get('landed')}")
     px4.pump(1)
     return math.hypot(tr["n"] - pad[0], tr["e"] - pad[1])
 
@@ -156,7 +207,18 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"move the target M north once below {JUMP_BELOW_M} m")
     ap.add_argument("--lost-below", type=float, default=0.17, metavar="M",
                     help="no target below this height [m] (default 0.17)")
+    ap.add_argument("--ev-vel", type=float, default=0.0, metavar="SIGMA",
+                    help="also send ODOMETRY: the true body-frame velocity plus noise SIGMA [m/s] "
+                         "(needs --param EKF2_EV_CTRL=4)")
+    ap.add_argument("--ev-pos", type=float, default=0.0, metavar="SIGMA",
+                    help="also send ODOMETRY: the vehicle's position from the pad plus noise SIGMA "
+                         "[m] (needs --param EKF2_EV_CTRL=1)")
+    ap.add_argument("--lead", type=float, default=0.0, metavar="S",
+                    help="move the target by S times PX4's velocity-estimate error (true one)")
     ap.add_argument("-v", "--verbose", action="store_true")
+    ap.add_argument("--log", type=Path, metavar="CSV",
+                    help="write one row per 50 ms: the true error, PX4's estimate error, target, "
+                         "setpoint and velocities (header in the file)")
     args = ap.parse_args(argv)
     env = {**os.environ, "PX4_CLEAN": "1"}
     for kv in args.param:
@@ -170,7 +232,13 @@ def main(argv: list[str] | None = None) -> int:
         if start.returncode:
             print(start.stdout + start.stderr, file=sys.stderr)
             return 1
-        err = fly(px4, tuple(args.pad_offset), args.jump, args.lost_below, args.verbose)
+        log = None
+        if args.log:
+            log = args.log.open("w")
+            log.write("t,h,err_n,err_e,est_err_n,est_err_e,target_rel_n,target_rel_e,sp_rel_n,"
+                      "sp_rel_e,sp_vn,sp_ve,est_vn,est_ve,true_vn,true_ve,landed_state\n")
+        err = fly(px4, tuple(args.pad_offset), args.jump, args.lost_below, args.verbose, log,
+                  args.ev_vel, args.ev_pos, args.lead)
         yaw_err = math.degrees(px4.est["yaw"] - px4.truth["yaw"])
         print(f"touchdown {err:.3f} m from the pad (PX4's yaw {yaw_err:+.1f} deg off the truth) "
               f"params {args.param}")

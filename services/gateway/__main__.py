@@ -32,10 +32,15 @@ from schemas import (  # noqa: E402
     keys,
 )
 from services.controller.tilt import Intrinsics  # noqa: E402
+from services.controller.velocity_observer import VelocityObserver  # noqa: E402
 from services.gateway import px4_protocol as px4  # noqa: E402
 from services.gateway.autopilot import AutopilotView  # noqa: E402
 from services.gateway.companion_lost import CompanionWatch  # noqa: E402
-from services.gateway.landing_target import landing_target, pad_in_local_ned  # noqa: E402
+from services.gateway.landing_target import (  # noqa: E402
+    TargetLead,
+    landing_target,
+    pad_in_local_ned,
+)
 from services.gateway.mission import Mission  # noqa: E402
 from services.gateway.settings import GatewaySettings  # noqa: E402
 from services.gateway.statustext import StatusTexts  # noqa: E402
@@ -104,11 +109,16 @@ class GatewayLoop:
     lockstep_logged: bool = False
     next_ask_s: float = 0.0
     reboots: int = 0
+    target_lead: TargetLead | None = None  # landing_target_lead_s > 0
 
     @classmethod
     def build(cls, settings: GatewaySettings, bus: Any, link: Any, telemetry: Any, sent: Any,
               wall_s: Callable[[], float] = time.monotonic) -> GatewayLoop:
         """The loop with fresh cores configured from ``settings``."""
+        lead = None
+        if settings.landing_target_lead_s > 0:
+            lead = TargetLead(settings.landing_target_lead_s, VelocityObserver(
+                settings.landing_target_lead_tau_s, settings.landing_target_lead_max_mps))
         return cls(settings, bus, link, telemetry, sent, Mission(settings.mission_config()),
                    px4.CommandSender(settings.command_ack_timeout_s, settings.command_max_tries),
                    SetpointStream(settings.setpoint_rate_hz, settings.setpoint_timeout_s),
@@ -116,7 +126,7 @@ class GatewayLoop:
                                  settings.source_system, settings.source_component),
                    CompanionWatch(settings.companion_lost_timeout_s,
                                   settings.companion_lost_action, settings.companion_lost_hold_s),
-                   wall_s)
+                   wall_s, target_lead=lead)
 
     def iterate(self, pending: Callable[[], Setpoint | TrackState | None]) -> None:
         """Heartbeat, MAVLink in, mission, pending inputs (``pending()`` until None), stream."""
@@ -200,7 +210,8 @@ class GatewayLoop:
     def take(self, got: Setpoint | TrackState, now_s: float) -> None:
         """One input from the bus: a setpoint to forward, or a track for LANDING_TARGET."""
         if isinstance(got, TrackState):
-            send_landing_target(self.bus, self.link, self.view, self.mission, self.settings, got)
+            send_landing_target(self.bus, self.link, self.view, self.mission, self.settings, got,
+                                self.target_lead)
         else:
             self.forward(got, now_s)
 
@@ -346,9 +357,15 @@ def forward(bus: Bus, sent: Publisher[SetpointSent], link: mavutil.mavfile,
 
 
 def send_landing_target(bus: Bus, link: mavutil.mavfile, view: AutopilotView, mission: Mission,
-                        settings: GatewaySettings, track: TrackState) -> None:
-    """The tracked pad as LANDING_TARGET (local NED position, the frame's capture time)."""
+                        settings: GatewaySettings, track: TrackState,
+                        lead: TargetLead | None = None) -> None:
+    """The tracked pad as LANDING_TARGET (local NED position, the frame's capture time).
+
+    Moved by ``lead`` when there is one.
+    """
     if track.status is not TrackStatus.TRACKING or not view.heartbeat_seen:
+        if lead is not None:
+            lead.gap()
         return
     # The frame's stamp is the sim's clock, which is PX4's (time_boot_ms): the pose at the frame.
     pose = view.pose_at(track.header.stamp_ns // 1_000_000)
@@ -367,6 +384,9 @@ def send_landing_target(bus: Bus, link: mavutil.mavfile, view: AutopilotView, mi
                              else (0.0, 0.0)), settings.camera_position_frd_m)
     if fix is None:
         return
+    if lead is not None:
+        fix = lead.lead(track.header.stamp_ns, fix, pose.position_ned_m[:2],
+                        pose.velocity_ned_mps[:2])
     t = landing_target(track.header.stamp_ns // 1000, fix)
     link.mav.landing_target_send(t.time_usec, 0, t.frame, t.angle_x, t.angle_y, t.distance,
                                  0.0, 0.0, t.x, t.y, t.z, [1.0, 0.0, 0.0, 0.0], t.type,

@@ -24,12 +24,16 @@ REBOOT_BACKSTEP_MS = 2000  # [ms] a LOCAL_POSITION_NED this much older than the 
 
 
 class Pose(NamedTuple):
-    """The vehicle's local NED position [m] and attitude [rad] at one autopilot time."""
+    """The autopilot's estimates at one of its times.
+
+    Local NED position [m], attitude [rad] and local NED velocity [m/s].
+    """
 
     position_ned_m: tuple[float, float, float]
     yaw_rad: float
     roll_rad: float
     pitch_rad: float
+    velocity_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -65,7 +69,8 @@ class AutopilotView:
     reboots: int = 0  # time_boot_ms went back by more than REBOOT_BACKSTEP_MS
     lockstep_answered: bool = False  # padland's sim answered the lockstep handshake
     lockstep_granted: bool = False  # ... with 1: it will wait for our setpoints
-    # (time_boot_ms, position, yaw) of recent LOCAL_POSITION_NED, for poses at a frame's time.
+    # (time_boot_ms, position, yaw, roll, pitch, velocity) of recent LOCAL_POSITION_NED, for
+    # poses at a frame's time.
     history: deque = field(default_factory=lambda: deque(maxlen=HISTORY_LEN))
 
     def accept(self, msg: Any) -> str | None:
@@ -105,9 +110,9 @@ class AutopilotView:
             self.lockstep_answered = False
         self.time_boot_ms = int(msg.time_boot_ms)
         self.position_ned_m = (float(msg.x), float(msg.y), float(msg.z))
-        self.history.append((self.time_boot_ms, self.position_ned_m, self.yaw_rad,
-                             self.roll_rad, self.pitch_rad))
         self.velocity_ned_mps = (float(msg.vx), float(msg.vy), float(msg.vz))
+        self.history.append((self.time_boot_ms, self.position_ned_m, self.yaw_rad,
+                             self.roll_rad, self.pitch_rad, self.velocity_ned_mps))
         return True
 
     def _on_attitude(self, msg: Any) -> bool:
@@ -164,10 +169,11 @@ class AutopilotView:
         The newest LOCAL_POSITION_NED not after it, with the attitude received before it (a
         frame's pose, not the one at its late arrival); the newest of all if none is that old.
         """
-        for t_ms, pos, yaw, roll, pitch in reversed(self.history):
+        for t_ms, pos, yaw, roll, pitch, vel in reversed(self.history):
             if t_ms <= time_boot_ms:
-                return Pose(pos, yaw, roll, pitch)
-        return Pose(self.position_ned_m, self.yaw_rad, self.roll_rad, self.pitch_rad)
+                return Pose(pos, yaw, roll, pitch, vel)
+        return Pose(self.position_ned_m, self.yaw_rad, self.roll_rad, self.pitch_rad,
+                    self.velocity_ned_mps)
 
     @property
     def height_m(self) -> float:

@@ -13,15 +13,19 @@ the body: the pixel's ray is de-rotated with the vehicle's roll and pitch at the
 plane ``height_m`` below the vehicle, from the camera's place on the body (its lever arm).
 Without the de-rotation a tilt of 5 deg at 3 m puts the target 26 cm off, moving with the
 vehicle's own attitude while PX4 steers towards it.
+
+:class:`TargetLead` (off unless ``landing_target_lead_s`` is set) moves the target by the
+autopilot's velocity-estimate error, as the image sees it; see there.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from services.controller.tilt import MIN_RAY_Z, Intrinsics, body_to_level, mounting_matrix
+from services.controller.velocity_observer import VelocityObserver
 
 MAV_FRAME_LOCAL_NED = 1
 LANDING_TARGET_TYPE_VISION_FIDUCIAL = 2
@@ -106,3 +110,36 @@ def landing_target(time_usec: int, fix: PadFix) -> LandingTarget:
     """LANDING_TARGET for :func:`pad_in_local_ned`'s fix, captured at ``time_usec``."""
     return LandingTarget(int(time_usec), fix.north_m, fix.east_m, fix.down_m, fix.angle_x_rad,
                          fix.angle_y_rad, fix.distance_m)
+
+
+@dataclass
+class TargetLead:
+    """The target moved by ``lead_s`` times the autopilot's velocity-estimate error.
+
+    An autopilot's position loop commands ``v_sp = K (target - p_est)`` and flies it with its
+    *estimated* velocity. Off by ``c``, the vehicle truly flies ``v_sp - c`` and comes to rest
+    ``c / K`` from the target: PX4 SIH's EKF is off by 0.1-0.3 m/s for seconds (docs/px4.md),
+    ``K = MPC_XY_P = 0.95``, so 0.1-0.3 m. The image measures the true velocity over the pad,
+    :class:`~services.controller.velocity_observer.VelocityObserver` the low-passed ``c`` (the
+    OFFBOARD controller adds the same ``c`` to its velocity setpoints). A target ``lead_s * c``
+    further on makes ``v_sp = K offset + c`` when ``lead_s = 1 / K``, which the vehicle truly flies
+    as ``K offset``: it settles on the pad. A moving pad's velocity enters ``c`` too.
+    """
+
+    lead_s: float
+    observer: VelocityObserver = field(default_factory=VelocityObserver)
+
+    def lead(self, stamp_ns: int, fix: PadFix, vehicle_ne_m: tuple[float, float],
+             velocity_ne_mps: tuple[float, float]) -> PadFix:
+        """``fix`` moved by the lead, after one tracked frame at ``stamp_ns``.
+
+        ``vehicle_ne_m`` and ``velocity_ne_mps`` are the autopilot's estimates at that frame.
+        """
+        self.observer.update(stamp_ns, (fix.north_m - vehicle_ne_m[0],
+                                        fix.east_m - vehicle_ne_m[1]), velocity_ne_mps)
+        return fix._replace(north_m=fix.north_m + self.lead_s * self.observer.north_mps,
+                            east_m=fix.east_m + self.lead_s * self.observer.east_mps)
+
+    def gap(self) -> None:
+        """A frame without a tracked pad: the next is not differenced with the last."""
+        self.observer.gap()

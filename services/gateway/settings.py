@@ -59,6 +59,13 @@ class GatewaySettings(ServiceSettings):
     # (forward, right, down) [m]. padland up sets the last two from the scenario's camera, as
     # for the controller.
     camera_hfov_rad: float = Field(default=2.0, gt=0.0, lt=3.14)
+    # LANDING_TARGET lead (services/gateway/landing_target.py, TargetLead): the target moved by
+    # this many seconds of the autopilot's velocity-estimate error seen in the image, so that
+    # its position loop (PX4: velocity = MPC_XY_P x distance) flies the true velocity it means.
+    # 1 / MPC_XY_P cancels it (PX4's default 0.95: 1.05 s); 0 sends the tracked pad as it is.
+    landing_target_lead_s: float = Field(default=0.0, ge=0.0, le=5.0)
+    landing_target_lead_tau_s: float = Field(default=0.2, gt=0.0, le=10.0)  # its low-pass [s]
+    landing_target_lead_max_mps: float = Field(default=0.3, gt=0.0, le=2.0)  # per axis [m/s]
     tilt_compensation: bool = True
     camera_position_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     image_x_axis: Literal["forward", "back", "left", "right"] = "right"

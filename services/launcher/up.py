@@ -110,10 +110,16 @@ PX4_SIH_CONTROLLER_DEFAULTS = {
 # 4-49 deg off SIH's truth in flight and its position wandered; a precision land on perfect
 # targets (SIH's truth) ended 0.12-0.61 m off (9 runs, mean 0.40 m). With these (the
 # parameters' maxima), yaw stayed within 6 deg and 16 such landings ended 0.03-0.36 m off
-# (mean 0.16 m). docs/px4.md, "PX4 SIH's estimator".
+# (mean 0.16 m). SIH draws that noise per step, so stepping it (and the IMU) at 1 kHz instead
+# of 250 Hz averages 4x as many samples into each EKF2 update: PX4's velocity error in hover
+# fell from 0.13-0.18 to 0.08-0.09 m/s rms and 8 such landings ended 0.03-0.13 m off (mean
+# 0.07 m), for ~10 % more of one core (px4 29 % vs 19 % in hover). docs/px4.md, "PX4 SIH's
+# estimator".
 PX4_SIH_PARAM_DEFAULTS = {
     "PX4_PARAM_EKF2_ACC_NOISE": "1.0",
     "PX4_PARAM_EKF2_GYR_NOISE": "0.1",
+    "PX4_PARAM_IMU_GYRO_RATEMAX": "1000",  # SIH steps at min(IMU_GYRO_RATEMAX, IMU_INTEG_RATE)
+    "PX4_PARAM_IMU_INTEG_RATE": "1000",
 }
 
 
