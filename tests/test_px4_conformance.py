@@ -258,12 +258,13 @@ def up_px4_sih(tmp_path: Path, env: dict[str, str]) -> dict:
 def test_landing_target_lands_real_px4_sih(tmp_path: Path) -> None:
     """``padland up --autopilot px4-sih`` with LANDING_TARGET: PX4's own precision land."""
     data = up_px4_sih(tmp_path, {**os.environ, "PADLAND_GATEWAY_LANDING_MODE": "landing_target"})
-    # PX4 SIH's precision land ended 0.13-0.71 m from the pad here with PX4's EKF defaults, and
-    # 0.053-0.159 m (8 runs) with PX4_SIH_PARAM_DEFAULTS (docs/px4.md). PX4 lands on its own
-    # estimate: on targets from SIH's truth (no camera at all) it ended 0.03-0.36 m off in 16
-    # runs. This bound catches a broken target (a wrong frame or sign lands metres off) and a
-    # return to the old estimator settings, not the 10 cm.
-    assert data["position_error_m"] < 0.5, data
+    # PX4 SIH's precision land ended 0.13-0.71 m from the pad here with PX4's EKF defaults,
+    # 0.053-0.159 m (8 runs) with the EKF2 noise parameters alone and 0.025-0.106 m (12 runs,
+    # mean 0.074) with the 1 kHz IMU too (PX4_SIH_PARAM_DEFAULTS, docs/px4.md). PX4 lands on its
+    # own estimate: on targets from SIH's truth (no camera) it ended 0.03-0.13 m off (8 runs).
+    # This bound catches a broken target (a wrong frame or sign lands metres off) and most runs
+    # back on PX4's EKF defaults, not the 10 cm.
+    assert data["position_error_m"] < 0.25, data
     assert data["services"]["gateway"]["landing_targets_sent"] > 20
 
 
@@ -276,6 +277,6 @@ def test_offboard_lands_real_px4_sih_near_the_centre(tmp_path: Path) -> None:
                                  if k not in PX4_SIH_CONTROLLER_DEFAULTS})
     # Measured here, 7 runs: 4.0, 1.8, 0.97, 0.39, 6.7, 0.9 cm and, in a full suite run, 15.3 cm
     # (without these settings 0.15-0.33 m: PX4's velocity estimate is off by 0.12-0.30 m/s,
-    # docs/px4.md); with PX4_SIH_PARAM_DEFAULTS too, 5 runs: 0.5-6.3 cm. This bound (the worst
-    # run before those parameters) catches a regression to the old estimator settings.
-    assert data["position_error_m"] < 0.15, data
+    # docs/px4.md); with the EKF2 noise parameters, 5 runs: 0.5-6.3 cm; with the 1 kHz IMU too
+    # (PX4_SIH_PARAM_DEFAULTS), 3 runs: 2.0-2.5 cm. The bound is the issue's 10 cm.
+    assert data["position_error_m"] < 0.10, data

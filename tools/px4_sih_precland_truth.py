@@ -11,6 +11,12 @@ SIH's estimator".
     python3 tools/px4_sih_precland_truth.py                      # PX4's EKF2 defaults
     python3 tools/px4_sih_precland_truth.py --param EKF2_ACC_NOISE=1.0 --param EKF2_GYR_NOISE=0.1
     python3 tools/px4_sih_precland_truth.py --jump 0.5 -v        # does PX4 follow a moved target?
+    python3 tools/px4_sih_precland_truth.py --param IMU_GYRO_RATEMAX=1000 \
+        --param IMU_INTEG_RATE=1000 --lead 1.05 --log run.csv    # the gateway's lead, logged
+
+``--lead``, ``--ev-vel`` and ``--ev-pos`` are the experiments of docs/px4.md's session-12 entry:
+a target moved by PX4's (true) velocity-estimate error, and SIH's true velocity or pad-relative
+position given to EKF2 as external vision.
 """
 
 from __future__ import annotations
