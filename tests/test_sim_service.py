@@ -136,6 +136,41 @@ def test_lockstep_advances_one_period_per_answered_frame(services, recorders, cl
     assert last.detail["mavlink_bad"] >= 1
 
 
+def test_lockstep_renders_ahead_yet_publishes_each_frame_after_its_answer(
+        services, recorders, client) -> None:
+    """With a control latency of at least a frame period, frame k+1 is integrated to and
+    rendered while frame k's answer is awaited, and published only after it, with its pose."""
+    frames = recorders.record(keys.FRAME, Frame)
+    status = recorders.record(keys.status_key(recorders.vehicle, "sim"), ServiceStatus)
+    start_sim(services, client, {"latency.control_s": 0.1})  # two 50 ms frames
+    recv(client, lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
+    client.mav.named_value_int_send(0, b"PADLAND_LS", 1)
+    recv(client, lambda m: m.get_type() == "NAMED_VALUE_INT" and m.name == "PADLAND_LS"
+         and m.value == 1)
+    send_setpoint(client, 2**32 - 1)
+    waiting = status.wait_for(lambda m: next((s.detail["lockstep_waiting_ms"] for s in m
+                                             if s.detail.get("lockstep_waiting_ms", -1) >= 0),
+                                            None))
+    for _ in range(4):
+        # The world is already at the next frame's instant (asked for, its pose says so) ...
+        assert sim_time_ms(client) == waiting + PERIOD_MS
+        send_setpoint(client, waiting - PERIOD_MS)  # an older frame's setpoint: no advance
+        assert sim_time_ms(client) == waiting + PERIOD_MS
+        # ... but that frame and its pose go out only after the answer to the waiting one.
+        assert not any(f.header.stamp_ns > waiting * 1_000_000 for f in frames.messages)
+        send_setpoint(client, waiting)
+        nxt = waiting + PERIOD_MS
+        recv(client, lambda m, nxt=nxt: m.get_type() == "LOCAL_POSITION_NED"
+             and m.time_boot_ms == nxt)
+        frames.wait_for(lambda m, nxt=nxt: any(f.header.stamp_ns == nxt * 1_000_000 for f in m))
+        waiting = nxt
+    stamps = sorted({f.header.stamp_ns for f in frames.messages})
+    assert stamps[-1] == waiting * 1_000_000  # nothing beyond the unanswered frame
+    assert all(b - a == PERIOD_MS * 1_000_000 for a, b in zip(stamps, stamps[1:], strict=False))
+    last = status.wait_for(lambda m: m[-1] if m[-1].detail["setpoints_valid"] >= 9 else None)
+    assert last.detail["lockstep_timeouts"] == 0 and last.detail["lockstep_engaged"] == 1
+
+
 def test_lockstep_answers_jittered_stamps_and_skips_dropped_frames(services, recorders,
                                                                    client) -> None:
     frames = recorders.record(keys.FRAME, Frame)

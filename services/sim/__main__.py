@@ -156,14 +156,38 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: SimSettings
                 log.info("lockstep engaged: each frame waits for the gateway's setpoint")
             return answered
 
-        def advance(t_target_s: float) -> None:
-            """Integrate to ``t_target_s`` on the stream grid, sending what falls due."""
+        def advance(t_target_s: float, held: list | None = None) -> None:
+            """Integrate to ``t_target_s`` on the stream grid, sending what falls due.
+
+            With ``held``, what falls due is kept there as (link, messages) instead, to be sent
+            when the time it belongs to comes (a frame rendered ahead).
+            """
             while px4.time_s < t_target_s - 1e-9:
                 step_s = min(t_target_s, (math.floor(px4.time_s / STREAM_STEP_S + 1e-6) + 1)
                              * STREAM_STEP_S)
                 world.advance_to(step_s)
                 for lk, streams in links:
-                    lk.send(streams.due(step_s, px4.build, px4.texts))
+                    out = streams.due(step_s, px4.build, px4.texts)
+                    if held is None:
+                        lk.send(out)
+                    elif out:
+                        held.append((lk, out))
+
+        def shoot(t_ns: int) -> tuple[Frame | None, GroundTruth]:
+            """The frame (None: dropped) and its truth, at the world's current time ``t_ns``."""
+            wall_ns = time.time_ns()
+            shot = world.shoot(t_ns)
+            frame = None if shot.image is None else Frame.from_image(
+                bus.header(shot.stamp_ns, wall_ns), shot.image, intrinsics, settings.jpeg_quality)
+            return frame, world.ground_truth(bus.header(shot.stamp_ns, wall_ns))
+
+        # Render ahead (settings.lockstep_render_ahead): frame k+1 is integrated to and rendered
+        # while the pipeline works on frame k. Sound only if no command of frame k acts before
+        # k+1's instant: the stand-in makes a setpoint act at max(stamp + latency, receipt).
+        render_ahead = (settings.lockstep_render_ahead
+                        and px4.params.control_latency_s >= period_ns / 1e9 - 1e-9)
+        ahead: tuple | None = None  # (k, frame, truth, pose sample, held streams)
+        ahead_logged = False
 
         for lk, streams in links:
             lk.send(streams.due(0.0, px4.build, px4.texts))
@@ -181,30 +205,55 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: SimSettings
         while not stop.is_set():
             t_ns = k * period_ns
             t_s, sim_time.ns = t_ns / 1e9, t_ns
-            advance(t_s)
-            if lock["engaged"]:
-                # The pose at the frame's instant, whatever the stream's phase: the controller
-                # waits for it (its telemetry_wait_s), so the telemetry it flies a frame with
-                # is the same in every run. The first lockstep frame's goes even if the stream
-                # sent one then: that one may predate the gateway's handshake.
-                link.send(px4.streams.sample(LOCAL_POSITION_NED_ID, t_s, px4.build,
-                                             again=lock["first_frame"]))
-                lock["first_frame"] = False
+            if ahead is not None and ahead[0] == k:
+                _, frame, truth, sample, held = ahead  # rendered while frame k-1 was worked on
+                for lk, out in held:
+                    lk.send(out)
+                # Its wall stamp is when it goes out, so the hops measured from it stay the
+                # pipeline's own (frame -> observation would count the hold otherwise).
+                wall = {"source_wall_ns": time.time_ns()}
+                truth = truth.model_copy(update={"header": truth.header.model_copy(update=wall)})
+                if frame is not None:
+                    frame = frame.model_copy(update={
+                        "header": frame.header.model_copy(update=wall)})
+            else:
+                advance(t_s)
+                sample = None
+                if lock["engaged"]:
+                    # The pose at the frame's instant, whatever the stream's phase: the
+                    # controller waits for it (its telemetry_wait_s), so the telemetry it flies
+                    # a frame with is the same in every run. The first lockstep frame's goes even
+                    # if the stream sent one then: that one may predate the gateway's handshake.
+                    sample = px4.streams.sample(LOCAL_POSITION_NED_ID, t_s, px4.build,
+                                                again=lock["first_frame"])
+                    lock["first_frame"] = False
+                frame, truth = shoot(t_ns)
+            ahead = None
+            if sample:
+                link.send(sample)
             clocks.put(Clock(header=bus.header(t_ns)))
-            wall_ns = time.time_ns()
-            shot = world.shoot(t_ns)
-            if shot.image is not None:
-                frames.put(Frame.from_image(bus.header(shot.stamp_ns, wall_ns), shot.image,
-                                            intrinsics, settings.jpeg_quality))
+            if frame is not None:
+                frames.put(frame)
             else:
                 bus.counters.count("frames_dropped")
-            truths.put(world.ground_truth(bus.header(shot.stamp_ns, wall_ns)))
+            truths.put(truth)
             detail["frames"] = k + 1
-            if lock["engaged"] and shot.image is None:
+            if lock["engaged"] and frame is None:
                 serve(0.0)  # a dropped frame has no answer to wait for
             elif lock["engaged"]:
                 detail["lockstep_engaged"] = 1
-                expected_ms = (shot.stamp_ns // 1_000_000) % 2**32
+                expected_ms = (frame.header.stamp_ns // 1_000_000) % 2**32
+                if render_ahead:
+                    if not ahead_logged:
+                        ahead_logged = True
+                        log.info("lockstep: each frame is rendered while the pipeline works on "
+                                 "the one before (control latency %.3f s >= frame period %.3f s)",
+                                 px4.params.control_latency_s, period_ns / 1e9)
+                    held: list = []
+                    advance((k + 1) * period_ns / 1e9, held)
+                    sample = px4.streams.sample(LOCAL_POSITION_NED_ID, (k + 1) * period_ns / 1e9,
+                                                px4.build)
+                    ahead = (k + 1, *shoot((k + 1) * period_ns), sample, held)
                 detail["lockstep_waiting_ms"] = expected_ms
                 give_up = time.monotonic() + settings.lockstep_timeout_s
                 while not stop.is_set() and lock["engaged"]:

@@ -59,6 +59,11 @@ class SimSettings(ServiceSettings):
     # lockstep (padland up sets 3 s: no frame in real time, the run repeats); 0: real time
     # until it engages, as any MAVLink client expects of a SITL
     lockstep_start_wait_s: float = Field(default=0.0, ge=0.0, le=600.0)
+    # In lockstep, render frame k+1 while the pipeline works on frame k, when the scenario's
+    # control latency is at least a frame period (no command of frame k can act before k+1's
+    # instant, so k+1's pose does not depend on it); it is published after frame k's setpoint,
+    # as without. False: render each frame only after the previous one's setpoint.
+    lockstep_render_ahead: bool = True
     # Frames as JPEG of this quality (1-100; 0: raw, the default on one host): for a detector
     # on another machine (docs/deployment.md has the bandwidths measured).
     jpeg_quality: int = Field(default=0, ge=0, le=100)
