@@ -133,3 +133,27 @@ def test_unknown_env_names_settings_that_no_field_takes() -> None:
            "PADLAND_SIM_SCENARIO_OVERRIDES": "{}", "PADLAND_DETECTOR_BACKEND": "auto",
            "PADLAND_SIM_SEEED": "3", "HOME": "/root"}
     assert unknown_env(SimSettings, env) == ["PADLAND_SIM_CAMERA_RATE_HZ", "PADLAND_SIM_SEEED"]
+
+
+def test_padland_up_sets_the_camera_of_the_scenario_the_sim_flies(tmp_path, monkeypatch) -> None:
+    """The scenario may come as an option, or in ``extra_env`` (``padland eval landing
+    --through-services`` passes it so): either way the controller de-rotates for a body-fixed
+    camera, and a setting the caller gave in ``extra_env`` is kept."""
+    from services.launcher.up import UpOptions, scenario_camera_env
+
+    for name in ("PADLAND_SIM_SCENARIO", "PADLAND_CONTROLLER_TILT_COMPENSATION",
+                 "PADLAND_GATEWAY_TILT_COMPENSATION"):
+        monkeypatch.delenv(name, raising=False)
+    compose = tmp_path / "unused.yml"
+    # The scenarios' cameras, as scenario.py defines them: ideal's stays level, default's is
+    # fixed to the body.
+    level = scenario_camera_env(UpOptions(compose_file=compose))
+    assert level["PADLAND_CONTROLLER_TILT_COMPENSATION"] == "false"
+    for opts in (UpOptions(compose_file=compose, scenario="default"),
+                 UpOptions(compose_file=compose, extra_env={"PADLAND_SIM_SCENARIO": "default"})):
+        env = scenario_camera_env(opts)
+        assert env["PADLAND_CONTROLLER_TILT_COMPENSATION"] == "true"
+        assert env["PADLAND_GATEWAY_TILT_COMPENSATION"] == "true"
+    mine = UpOptions(compose_file=compose, extra_env={
+        "PADLAND_SIM_SCENARIO": "default", "PADLAND_CONTROLLER_TILT_COMPENSATION": "false"})
+    assert "PADLAND_CONTROLLER_TILT_COMPENSATION" not in scenario_camera_env(mine)

@@ -505,6 +505,24 @@ class Launcher:
         return "", ""
 
 
+def scenario_camera_env(opts: UpOptions) -> dict[str, str]:
+    """The controller's and gateway's camera settings for the scenario the sim will fly.
+
+    Tilt compensation for a body-fixed camera, its position on the body. The scenario is the
+    one the sim gets: ``opts.scenario``, else ``PADLAND_SIM_SCENARIO`` from ``opts.extra_env``
+    (``padland eval landing --through-services`` passes it so), else from the environment, else
+    the sim's default. A variable the caller set (environment or ``extra_env``) is kept.
+    """
+    name = (opts.scenario or opts.extra_env.get("PADLAND_SIM_SCENARIO")
+            or os.environ.get("PADLAND_SIM_SCENARIO")
+            or SimSettings.model_fields["scenario"].default)
+    try:
+        world = scenario(name)
+    except ValueError:
+        return {}  # an unknown scenario: the settings check names it
+    return {k: v for k, v in camera_env(world.camera).items() if k not in opts.extra_env}
+
+
 def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
     """Run the landing; returns 0 if the vehicle landed, 1 if not, 2 on a configuration error."""
     from services.recorder.record import Recorder  # mcap, foxglove: only when recording
@@ -555,14 +573,7 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
         # The gateway takes off to the scenario's start height.
         overrides.update(PADLAND_SIM_SCENARIO=opts.scenario, PADLAND_GATEWAY_START_ALTITUDE_M=str(
             scenario(opts.scenario).start.height_m))
-    try:
-        # The controller's camera settings match the scenario's camera (tilt compensation for a
-        # body-fixed one, its position on the body).
-        world = scenario(opts.scenario or os.environ.get("PADLAND_SIM_SCENARIO")
-                         or SimSettings.model_fields["scenario"].default)
-        overrides.update(camera_env(world.camera))
-    except ValueError:
-        pass  # an unknown scenario: the settings check below names it
+    overrides.update(scenario_camera_env(opts))
     if opts.pad is not None:
         pad = str(opts.pad.resolve())
         overrides.update(PADLAND_SIM_PAD_PATH=pad, PADLAND_DETECTOR_TEMPLATE_PATH=pad)
