@@ -102,6 +102,16 @@ PX4_SIH_CONTROLLER_DEFAULTS = {
 }
 
 
+# The gateway against PX4 SIH (unless set in the environment): PX4 climbs to the takeoff
+# altitude in its own height estimate, which on SIH wanders up to ~1 m from the truth. With the
+# stand-in's 0.5 m tolerance a takeoff to 4 m that PX4 finished at a true 3.1 m, its local z
+# reading 2.8 m above home, never counted as done and the gateway failed after 30 s (one full
+# suite run of 2026-12-21); 3 of 24 LANDING_TARGET runs that day waited 25-45 s for it.
+PX4_SIH_GATEWAY_DEFAULTS = {
+    "PADLAND_GATEWAY_TAKEOFF_TOLERANCE_M": "1.5",
+}
+
+
 # PX4 parameters for SIH (unless set in the environment), passed to the launcher as
 # PX4_PARAM_<NAME> (../shared/px4-sitl/px4-sih applies them after the airframe; a launcher of
 # your own may read them too). This build's SIH adds IMU noise while the motors run: HIGHRES_IMU
@@ -541,7 +551,7 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
     px4 = pick_px4_instance(opts) if opts.autopilot == "px4-sih" else None
     if px4 is not None:
         variables["PADLAND_GATEWAY_MAVLINK_CONNECTION"] = f"udpin:127.0.0.1:{14540 + px4}"
-        for key, value in PX4_SIH_CONTROLLER_DEFAULTS.items():
+        for key, value in {**PX4_SIH_CONTROLLER_DEFAULTS, **PX4_SIH_GATEWAY_DEFAULTS}.items():
             if key not in os.environ and key not in opts.extra_env:
                 opts.extra_env[key] = value
         opts.extra_env.update(
