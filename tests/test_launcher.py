@@ -221,3 +221,27 @@ def test_restart_policies_come_from_compose() -> None:
     assert specs["b"].restart.restarts_after(0) and not specs["c"].restart.restarts_after(1)
     with pytest.raises(ComposeError, match=r"restart 'sometimes'"):
         parse_compose("services:\n  a: {command: [x], restart: sometimes}\n", {})
+
+
+def test_a_service_whose_shutdown_hangs_is_ended_by_the_kernel_after_its_grace() -> None:
+    """Once told to stop, a service has ``grace_s`` to exit, then SIGALRM (default action) ends
+    it: a hung shutdown (once, a router's Zenoh close after its launcher's SIGKILL, in CI) no
+    longer leaves an orphan when no launcher is left to send SIGKILL."""
+    hung = ("import sys, time\n"
+            "from services.runtime import stop_on_signals\n"
+            "stop = stop_on_signals(grace_s=1)\n"
+            "print('ready', flush=True)\n"
+            "stop.wait()\n"
+            "print('stopping', flush=True)\n"
+            "time.sleep(3600)  # a shutdown that never returns\n")
+    proc = subprocess.Popen([sys.executable, "-c", hung], cwd=REPO, stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline() == "ready\n"
+        proc.send_signal(signal.SIGTERM)
+        assert proc.stdout.readline() == "stopping\n"  # the stop event was set, then it hung
+        proc.wait(timeout=30)  # 1 s of grace; the margin is for a loaded machine
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGALRM

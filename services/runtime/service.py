@@ -33,6 +33,10 @@ EXIT_CONFIG_ERROR = 2  # like argparse: the command line or configuration is wro
 LAUNCHER_PID_ENV = "PADLAND_LAUNCHER_PID"  # set by `padland up` for the services it starts
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 PARENT_POLL_S = 1.0  # [s] where prctl is missing: how often to look for the launcher
+# [s] from the stop request to a forced exit: the launcher's SIGTERM-to-SIGKILL time. A service
+# whose shutdown hangs (a Zenoh router's close once, in CI) is then killed by the kernel even
+# when no launcher is left to send SIGKILL.
+STOP_GRACE_S = 10
 
 
 def parse_args(service: str, argv: list[str] | None = None) -> argparse.Namespace:
@@ -110,11 +114,13 @@ def start_service(service: str, settings_cls: type[S], argv: list[str] | None = 
     return settings, bus_settings, log, stop_on_signals()
 
 
-def stop_on_signals() -> threading.Event:
+def stop_on_signals(grace_s: int = STOP_GRACE_S) -> threading.Event:
     """An event set by SIGINT or SIGTERM (or the launcher's end); a second signal exits at once.
 
     A service started by ``padland up`` also stops when the launcher is gone
-    (:func:`stop_with_launcher`), however the launcher ended.
+    (:func:`stop_with_launcher`), however the launcher ended. Once stopping, the process has
+    ``grace_s`` to exit: then ``alarm(2)``'s SIGALRM, left at its default action, ends it in the
+    kernel, whatever Python or a native library is doing (interpreter finalisation included).
     """
     stop = threading.Event()
     signalled = [False]
@@ -126,15 +132,23 @@ def stop_on_signals() -> threading.Event:
         if signalled[0]:
             raise SystemExit(128 + signum)
         signalled[0] = True
+        exit_within(grace_s)
         stop.set()
 
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
-    stop_with_launcher(stop)
+    stop_with_launcher(stop, grace_s)
     return stop
 
 
-def stop_with_launcher(stop: threading.Event) -> None:
+def exit_within(grace_s: int) -> None:
+    """Have the kernel end this process (SIGALRM) ``grace_s`` seconds from now, if still alive."""
+    if hasattr(signal, "alarm"):  # POSIX
+        signal.alarm(max(1, grace_s))
+
+
+def stop_with_launcher(stop: threading.Event, grace_s: int = STOP_GRACE_S) -> None:
     """Stop this service when the launcher named by ``PADLAND_LAUNCHER_PID`` ends.
 
     Linux: ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` has the kernel send SIGTERM when the parent dies,
@@ -151,11 +165,13 @@ def stop_with_launcher(stop: threading.Event) -> None:
         libc = ctypes.CDLL(None, use_errno=True)
         armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
     if os.getppid() != launcher_pid:  # gone before the kernel could be told
+        exit_within(grace_s)
         stop.set()
         return
     if not armed:
         def watch() -> None:
             while not stop.wait(PARENT_POLL_S):
                 if os.getppid() != launcher_pid:
+                    exit_within(grace_s)
                     stop.set()
         threading.Thread(target=watch, daemon=True, name="launcher-watch").start()
