@@ -15,6 +15,7 @@ import socket
 import struct
 import subprocess
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -203,8 +204,8 @@ def script(c: Client) -> dict[str, object]:
     return seen
 
 
-@pytest.fixture(scope="module")
 def px4_record() -> dict[str, object]:
+    """The script against a real PX4 SIH, started clean and stopped after."""
     port = 14540 + INSTANCE
     client = Client(port)
     env = {**os.environ, "PX4_CLEAN": "1"}
@@ -218,23 +219,28 @@ def px4_record() -> dict[str, object]:
         subprocess.run([LAUNCHER, "stop", str(INSTANCE)], capture_output=True, timeout=60)
 
 
-def test_stand_in_answers_the_script_as_px4_does(services, px4_record) -> None:
+def test_stand_in_answers_the_script_as_px4_does(services) -> None:
+    # The two run side by side (the script waits on real time: 50 s on PX4, 35 s on the
+    # stand-in); each has its own link, and the record holds only discrete observations.
     port = free_port(socket.SOCK_DGRAM)
     client = Client(port)
     try:
         services("sim", PADLAND_SIM_MAVLINK_CONNECTION=f"udpout:127.0.0.1:{port}",
                  PADLAND_SIM_GCS_CONNECTION="", PADLAND_SIM_SCENARIO_OVERRIDES=SMALL_CAMERA)
-        stand_in = script(client)
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            px4_run = pool.submit(px4_record)
+            stand_in = script(client)
+            px4 = px4_run.result(timeout=300)
     finally:
         client.close()
-    print("PX4:", px4_record, "\nstand-in:", stand_in)
+    print("PX4:", px4, "\nstand-in:", stand_in)
     # What PX4 itself did (a few facts the record must show, from PX4-SITL.md).
-    assert px4_record["offboard_disarmed"] == [0, 0]
-    assert px4_record["arm_in_offboard_without_setpoints"] == [1]
-    assert px4_record["offboard_loss_goes_to_rtl"] is True
-    assert px4_record["precland_mode"] is True and px4_record["landed_within_1m_of_target"]
-    differing = {k: (px4_record[k], stand_in[k]) for k in px4_record
-                 if px4_record[k] != stand_in[k]}
+    assert px4["offboard_disarmed"] == [0, 0]
+    assert px4["arm_in_offboard_without_setpoints"] == [1]
+    assert px4["offboard_loss_goes_to_rtl"] is True
+    assert px4["precland_mode"] is True and px4["landed_within_1m_of_target"]
+    differing = {k: (px4[k], stand_in[k]) for k in px4
+                 if px4[k] != stand_in[k]}
     assert differing == {}, differing
 
 
