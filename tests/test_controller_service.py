@@ -105,7 +105,9 @@ def test_extreme_telemetry_is_clamped_not_fatal(
     for stamp in stamps:
         put(peer, router.vehicle, keys.TRACK_STATE,
             state(router.vehicle, stamp, 40.0, TrackStatus.TRACKING))
-    got = setpoints.wait_for(lambda m: [s for s in m if s.header.stamp_ns == stamps[-1]])
+    # Any of the three (puts may drop on a full queue when the machine is loaded; the
+    # controller's inbox keeps the newest only): each was flown on the wild telemetry.
+    got = setpoints.wait_for(lambda m: [s for s in m if s.header.stamp_ns in stamps])
     assert got[0].height_m == 1000.0 and got[0].height_source == "local_frame"
     assert got[0].phase is not None and got[0].track_status is TrackStatus.TRACKING
     final = status.wait_for(lambda m: m and m[-1].detail.get("inputs_clamped", 0) >= 1 and m)

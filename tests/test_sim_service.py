@@ -71,21 +71,31 @@ def test_frames_and_ground_truth_share_stamps(services, recorders, client) -> No
     truths = recorders.record(keys.GROUND_TRUTH, GroundTruth)
     clocks = recorders.record(keys.SIM_CLOCK, Clock)
     start_sim(services, client, {"start.pad_yaw_rad": 0.3, "start.vehicle_yaw_rad": 0.0})
-    got = frames.wait_count(4)
+    period_ns = PERIOD_MS * 1_000_000
+
+    def four_in_a_row_with_truths(_: list) -> tuple[list[Frame], dict] | None:
+        # Real time: a publisher may drop a message on a full queue (a loaded machine), so the
+        # frames checked are the first 4 of consecutive stamps whose truths all came too.
+        by_frame = {f.header.stamp_ns: f for f in list(frames.messages)}
+        by_truth = {t.header.stamp_ns: t for t in list(truths.messages)}
+        for first in sorted(by_frame):
+            run = [first + i * period_ns for i in range(4)]
+            if all(s in by_frame and s in by_truth for s in run):
+                return [by_frame[s] for s in run], by_truth
+        return None
+
+    got, by_stamp = truths.wait_for(four_in_a_row_with_truths)
     stamps = [f.header.stamp_ns for f in got]
-    assert all(b - a == PERIOD_MS * 1_000_000 for a, b in zip(stamps, stamps[1:], strict=False))
+    assert all(f.header.stamp_ns % period_ns == 0 for f in got)  # whole sim periods
     assert all((f.width_px, f.height_px) == (320, 240) and f.image().shape == (240, 320, 3)
                for f in got)
     assert all(f.header.source_wall_ns > 0 for f in got)
-    by_stamp = truths.wait_for(
-        lambda m: {t.header.stamp_ns: t for t in m} if set(stamps) <= {
-            t.header.stamp_ns for t in m} else None)
     truth = by_stamp[stamps[0]]
     assert truth.on_ground and not truth.armed and truth.height_agl_m == 0.0
     assert truth.pad_corners_px is not None  # (out of view from 5 cm, but in front)
     assert truth.header.source_wall_ns == got[0].header.source_wall_ns
     assert truth.pad_theta_rad == pytest.approx(0.3, abs=1e-6)
-    clocks.wait_for(lambda m: set(stamps) <= {c.header.stamp_ns for c in m})
+    clocks.wait_for(lambda m: set(stamps) & {c.header.stamp_ns for c in m})  # may drop too
 
 
 def test_lockstep_advances_one_period_per_answered_frame(services, recorders, client) -> None:
