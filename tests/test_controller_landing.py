@@ -136,6 +136,33 @@ def test_eq15_with_measured_height_and_bounded_descent() -> None:
     assert cmd.phase is P.APPROACH and "for 0.5 s" in cmd.phase_reason
 
 
+def test_a_track_that_never_looks_square_descends_after_the_square_timeout() -> None:
+    """Seen with an unseen pad (a screenshot) in ``default``: the track was centred but 4-6 px
+    off square for 225 s, and eq. 15 held the height until the sim-time limit."""
+    c = LandingController(config(square_timeout_s=2.0))
+    clock = Clock(c)
+    first = clock.step(squareness_px=6, height_m=2.7)
+    assert first.phase is P.DESCEND and first.vz_body_mps == 0.0
+    waited = 1
+    while (cmd := clock.step(squareness_px=6, height_m=2.7)).vz_body_mps == 0.0:
+        waited += 1
+        assert cmd.reason == "not square" and waited < 100
+    assert waited == clock.frames(2.0)  # 40 frames at 20 Hz: the timeout, to the frame
+    assert cmd.mode is SetpointMode.DESCEND and cmd.height_target_m == pytest.approx(2.4)
+    assert "not square for 2.0 s (|O_w - O_h| 6.0 px): squareness waived" in cmd.reason
+    # Off-centre (the pad moved): no descent, and the wait starts again once centred.
+    assert clock.step(squareness_px=6, dx_px=80, height_m=2.7).vz_body_mps == 0.0
+    assert clock.step(squareness_px=6, height_m=2.7).vz_body_mps == 0.0
+    # Never while not tracking, however long it was waived.
+    for _ in range(clock.frames(2.5)):
+        clock.step(squareness_px=6, height_m=2.7)
+    assert clock.step(status=TrackStatus.COASTING, squareness_px=6, height_m=2.7
+                      ).vz_body_mps == 0.0
+    never = Clock(LandingController(config(square_timeout_s=0.0)))  # 0: eq. 15 as the paper
+    assert all(never.step(squareness_px=6, height_m=2.7).vz_body_mps == 0.0
+               for _ in range(never.frames(30.0)))
+
+
 def test_final_phase_and_landing_at_the_papers_height() -> None:
     c = LandingController(config(final_height_m=1.0, final_descent_mps=0.2))
     clock = Clock(c)
@@ -465,7 +492,9 @@ def fly(cfg: LandingConfig, height_m: float, offset_px: tuple[float, float],
 @pytest.mark.parametrize("preset", ["p", "pd", "pid"])
 @pytest.mark.parametrize("height_m", [4.0, 1.5])
 def test_closed_loop_centres_without_oscillation(preset: str, height_m: float) -> None:
-    log, _ = fly(config(preset=PRESETS[preset]), height_m, (150.0, -60.0), 20.0, square=False)
+    # Not square, never waived: the height is held while it centres.
+    log, _ = fly(config(preset=PRESETS[preset], square_timeout_s=0.0), height_m, (150.0, -60.0),
+                 20.0, square=False)
     e = np.array([(r[1], r[2]) for r in log])
     err = np.hypot(e[:, 0], e[:, 1])
     settled = np.flatnonzero(err > 5.0)
@@ -484,7 +513,7 @@ def test_closed_loop_centres_without_oscillation(preset: str, height_m: float) -
 def test_closed_loop_unscaled_gains_oscillate_low() -> None:
     """Why height scaling is on by default: 4 m gains at 0.8 m overshoot several times."""
     from dataclasses import replace
-    low = {"final_height_m": 0.0}
+    low = {"final_height_m": 0.0, "square_timeout_s": 0.0}  # the height held at 0.8 m
     scaled = fly(config(preset=PRESETS["p"], **low), 0.8, (100.0, 0.0), 10.0, square=False)[0]
     raw_preset = replace(PRESETS["p"], height_scaled_gains=False)
     raw = fly(config(preset=raw_preset, **low), 0.8, (100.0, 0.0), 10.0, square=False)[0]
@@ -555,7 +584,7 @@ def test_the_velocity_observer_holds_the_pad_against_an_autopilot_velocity_error
     offsets = {}
     for observer in (False, True):
         cfg = config(preset=PRESETS["pid"], velocity_observer=observer,
-                     velocity_observer_tau_s=0.1)
+                     velocity_observer_tau_s=0.1, square_timeout_s=0.0)  # held at 1.5 m
         log, _ = fly(cfg, 1.5, (80.0, -40.0), 30.0, square=False, bias_ne_mps=bias)
         e = np.array([(r[1], r[2], r[4]) for r in log])[-300:]
         offsets[observer] = float(np.mean(np.hypot(e[:, 0], e[:, 1]) * e[:, 2] / FX_PX))

@@ -35,7 +35,9 @@ Laws (paper section IV):
   height above home. Every setpoint says which (``height_source``).
 - descent (eq. 15, ON/OFF, DESCEND and FINAL only, and only while ``tracking``):
   ``u_z = Z_p - Z_f`` if ``|O_w - O_h| < square_tol_px``, the centring error is below
-  ``descend_max_error_px`` and ``Z_p > land_height_m`` (Algorithm 2), else ``u_z = Z_p``. The
+  ``descend_max_error_px`` and ``Z_p > land_height_m`` (Algorithm 2), else ``u_z = Z_p``. Ours:
+  tracking, centred and above ``land_height_m`` but not square for ``square_timeout_s``, the
+  squareness is waived for as long as that lasts (the setpoint's reason says so). The
   down velocity is ``k_z (Z_p - u_z)`` (or ``Z_f / dt`` for a per-frame law), bounded by
   ``max_descent_mps`` (``final_descent_mps`` in FINAL).
 - landing condition (Algorithm 2, FINAL only): tracking, ``Z_p <= land_height_m`` (measured,
@@ -148,6 +150,11 @@ class LandingConfig:
     descend_max_error_px: float = 60.0
     descend_max_heading_error_rad: float = 0.15
     reapproach_after_s: float = 0.5
+    # [s] tracking, centred and above the land height, yet not square this long: eq. 15's
+    # squareness is waived (0: never). A pad whose track never looks square (a template
+    # locked at a slightly wrong shape, a pad not square from above) otherwise holds the
+    # height for ever; tilt is de-rotated before the centring errors either way.
+    square_timeout_s: float = 5.0
     final_height_m: float = 1.0
     land_max_error_px: float = 20.0
     land_max_heading_error_rad: float = 0.05
@@ -305,6 +312,7 @@ class LandingController:
         self._search_target_m: float | None = None
         self._last_dt_s = DEFAULT_FRAME_S
         self._off_centre_since_ns: int | None = None
+        self._not_square_since_ns: int | None = None  # otherwise ready to descend since
         self._clipped_last = False  # the newest tracking state's pad overfilled the view
 
     @property
@@ -342,6 +350,7 @@ class LandingController:
     def _go(self, phase: LandingPhase, reason: str) -> None:
         self.phase, self.phase_reason = phase, reason
         self._off_centre_since_ns = None
+        self._not_square_since_ns = None
         self._entered_ns = self._now_ns
         self.transitions.append((self._now_ns, phase, reason))
         del self.transitions[:-64]
@@ -663,12 +672,23 @@ class LandingController:
         centred = self.centred(s.errors, c.land_max_error_px if clipped
                                else c.descend_max_error_px)
         above = s.height_m > law.land_height_m
+        waived = False
+        if square or not (s.tracking and centred and above):
+            self._not_square_since_ns = None
+        elif self._not_square_since_ns is None:
+            self._not_square_since_ns = self._now_ns
+        elif c.square_timeout_s > 0 and (self._now_ns - self._not_square_since_ns) / NS_PER_S \
+                >= c.square_timeout_s:
+            square = waived = True
         descend = s.tracking and square and centred and above
         u_z = s.height_m - law.step_m if descend else s.height_m
         rate = law.step_m / self._last_dt_s if law.per_frame else law.gain_per_s * law.step_m
         limit = c.final_descent_mps if phase is LandingPhase.FINAL else c.max_descent_mps
         vz = min(max(rate, 0.0), limit) if descend else 0.0
         reason = ("centred, the pad overfilling the view" if descend and clipped
+                  else f"centred, not square for {c.square_timeout_s:.1f} s "
+                       f"(|O_w - O_h| {abs(s.track.width_px - s.track.height_px):.1f} px): "
+                       "squareness waived" if waived
                   else "square and centred" if descend else "not square" if not square
                   else "off-centre" if not centred else "at the land height, centring")
         return self._command(SetpointMode.DESCEND if descend else SetpointMode.TRACK, reason, s,

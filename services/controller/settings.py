@@ -81,6 +81,7 @@ class ControllerSettings(ServiceSettings):
     descend_max_error_px: float = Field(default=60.0, gt=0.0)
     descend_max_heading_error_rad: float = Field(default=0.15, gt=0.0)
     reapproach_after_s: float = Field(default=0.5, ge=0.0, le=10.0)
+    square_timeout_s: float = Field(default=5.0, ge=0.0, le=600.0)  # 0: never waived
     final_height_m: float = Field(default=1.0, ge=0.0, le=100.0)
     land_max_error_px: float = Field(default=20.0, gt=0.0)
     land_max_heading_error_rad: float = Field(default=0.05, gt=0.0)
