@@ -515,17 +515,6 @@ class Launcher:
         return "", ""
 
 
-def sim_scenario_name(opts: UpOptions) -> str:
-    """The name of the scenario the sim will fly.
-
-    ``opts.scenario``, else ``PADLAND_SIM_SCENARIO`` from ``opts.extra_env``, else from the
-    environment, else the sim's default.
-    """
-    return (opts.scenario or opts.extra_env.get("PADLAND_SIM_SCENARIO")
-            or os.environ.get("PADLAND_SIM_SCENARIO")
-            or SimSettings.model_fields["scenario"].default)
-
-
 def scenario_camera_env(opts: UpOptions) -> dict[str, str]:
     """The controller's and gateway's camera settings for the scenario the sim will fly.
 
@@ -534,8 +523,11 @@ def scenario_camera_env(opts: UpOptions) -> dict[str, str]:
     (``padland eval landing --through-services`` passes it so), else from the environment, else
     the sim's default. A variable the caller set (environment or ``extra_env``) is kept.
     """
+    name = (opts.scenario or opts.extra_env.get("PADLAND_SIM_SCENARIO")
+            or os.environ.get("PADLAND_SIM_SCENARIO")
+            or SimSettings.model_fields["scenario"].default)
     try:
-        world = scenario(sim_scenario_name(opts))
+        world = scenario(name)
     except ValueError:
         return {}  # an unknown scenario: the settings check names it
     return {k: v for k, v in camera_env(world.camera).items() if k not in opts.extra_env}
@@ -623,7 +615,7 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
         observer_settings = BusSettings(vehicle=vehicle,
                                         zenoh_config_file=deployment.config(OBSERVER))
     log_dir.mkdir(parents=True, exist_ok=True)
-    shown = sim_scenario_name(opts)
+    shown = opts.scenario or "the sim's default"
     out(f"padland up: {', '.join(order)} (seed {opts.seed}, scenario {shown}, "
         f"{'lockstep' if opts.lockstep else 'real time'}, logs in {log_dir})")
 
@@ -739,8 +731,7 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
     summary: Summary = summarise(
         observer.truth, observer.sent, landed_phase=observer.landed.is_set(), seed=opts.seed,
         wall_time_s=wall_time_s, outcome=outcome, pad_radius_m=opts.pad_radius_m,
-        pad=str(opts.pad) if opts.pad else None, lockstep=opts.lockstep,
-        scenario=sim_scenario_name(opts),
+        pad=str(opts.pad) if opts.pad else None, lockstep=opts.lockstep, scenario=opts.scenario,
         services=services,
         rejects=rejects)
     if summary.landed and not summary.landed_on_pad:
