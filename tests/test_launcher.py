@@ -245,3 +245,21 @@ def test_a_service_whose_shutdown_hangs_is_ended_by_the_kernel_after_its_grace()
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == -signal.SIGALRM
+
+
+def test_a_signal_delivered_to_another_thread_stops_the_service() -> None:
+    """The kernel delivers a process's SIGTERM to any thread (often one of Zenoh's). A Python
+    handler would run only once the main thread, blocked in ``stop.wait()``, woke up: a router
+    whose launcher was SIGKILLed stayed up that way (in CI, and here under load)."""
+    other_thread = ("import signal, sys, threading, time\n"
+                    "from services.runtime import stop_on_signals\n"
+                    "stop = stop_on_signals()\n"
+                    "def other():\n"
+                    "    signal.pthread_kill(threading.get_ident(), signal.SIGTERM)\n"
+                    "    time.sleep(3600)\n"
+                    "threading.Thread(target=other, daemon=True).start()\n"
+                    "stop.wait()\n"
+                    "print('stopped', flush=True)\n")
+    proc = subprocess.run([sys.executable, "-c", other_thread], cwd=REPO, capture_output=True,
+                          text=True, timeout=60)  # without the fix: blocked until the timeout
+    assert proc.returncode == 0 and proc.stdout == "stopped\n", proc.stdout + proc.stderr

@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import signal
+import socket
 import sys
 import threading
 from collections.abc import Mapping
@@ -121,25 +122,42 @@ def stop_on_signals(grace_s: int = STOP_GRACE_S) -> threading.Event:
     (:func:`stop_with_launcher`), however the launcher ended. Once stopping, the process has
     ``grace_s`` to exit: then ``alarm(2)``'s SIGALRM, left at its default action, ends it in the
     kernel, whatever Python or a native library is doing (interpreter finalisation included).
+
+    The signals are taken from Python's wakeup fd by a thread of their own, not by a Python
+    handler: the kernel may deliver a process's signal to any thread, here often one of Zenoh's,
+    and a Python handler runs only when the main thread next executes bytecode. A main thread
+    blocked in ``stop.wait()`` then never ran it: a router whose launcher was SIGKILLed (the
+    kernel's PR_SET_PDEATHSIG SIGTERM) stayed up, in CI and once here under load.
     """
     stop = threading.Event()
-    signalled = [False]
-
-    def handler(signum: int, _frame: object) -> None:
-        # A plain flag, not stop.is_set(): a second signal can arrive while the first handler
-        # is inside stop.set(), holding the event's lock; set() again would wait on that lock
-        # forever (seen: a detector that never exited after its launcher's SIGKILL).
-        if signalled[0]:
-            raise SystemExit(128 + signum)
-        signalled[0] = True
-        exit_within(grace_s)
-        stop.set()
-
+    receiver, sender = socket.socketpair()
+    sender.setblocking(False)
+    # A Python-level handler must be installed for the C handler to write to the wakeup fd;
+    # it does nothing itself (the thread below acts, whichever thread the kernel picked).
+    signal.signal(signal.SIGINT, _ignore)
+    signal.signal(signal.SIGTERM, _ignore)
+    signal.set_wakeup_fd(sender.fileno(), warn_on_full_buffer=False)
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+
+    def watch(_sender: socket.socket) -> None:  # holds the sender open as long as it runs
+        seen = 0
+        while data := receiver.recv(64):
+            for signum in data:
+                if signum not in (signal.SIGINT, signal.SIGTERM):
+                    continue
+                seen += 1
+                if seen > 1:
+                    os._exit(128 + signum)  # the second: at once, as a shell's Ctrl-C twice
+                exit_within(grace_s)
+                stop.set()
+
+    threading.Thread(target=watch, args=(sender,), daemon=True, name="signals").start()
     stop_with_launcher(stop, grace_s)
     return stop
+
+
+def _ignore(_signum: int, _frame: object) -> None:
+    """The Python-level handler of SIGINT/SIGTERM: the signals thread acts on them."""
 
 
 def exit_within(grace_s: int) -> None:
