@@ -35,8 +35,7 @@ LAUNCHER_PID_ENV = "PADLAND_LAUNCHER_PID"  # set by `padland up` for the service
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 PARENT_POLL_S = 1.0  # [s] where prctl is missing: how often to look for the launcher
 # [s] from the stop request to a forced exit: the launcher's SIGTERM-to-SIGKILL time. A service
-# whose shutdown hangs (a Zenoh router's close once, in CI) is then killed by the kernel even
-# when no launcher is left to send SIGKILL.
+# whose shutdown hangs is then killed by the kernel even when no launcher is left to send SIGKILL.
 STOP_GRACE_S = 10
 
 
