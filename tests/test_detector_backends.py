@@ -28,6 +28,7 @@ from services.detector.backends import (
     MAX_TEMPLATE_SIDE_PX,
     BackendParams,
     Prior,
+    expected_sides_px,
     make_backend,
     prior_from_state,
 )
@@ -533,3 +534,75 @@ def test_calibration_raises_the_thresholds_of_a_textured_template_only(pads):
         else:
             assert direct.min_score_tiny == params.global_min_score_tiny, kind
             assert params.global_min_score <= direct.min_score < params.global_min_score + 0.02
+
+
+def test_expected_sides_are_the_rendered_pads_side(renderers):
+    """f s / h: a nadir pinhole sees the pad that large anywhere (truth: the renderer's corners)."""
+    k = renderers["default"].intrinsics
+    for height_m, yaw_rad, offset in [(1.0, 0.2, (0.3, 0.4)), (3.5, 1.1, (1.5, -1.0)),
+                                      (7.0, 2.5, (-4.0, 3.0))]:
+        _, truth = shot(renderers["default"], height_m, yaw_rad, offset)
+        _, w_px, h_px, _ = observation_from_corners(truth)
+        lo, hi = expected_sides_px(height_m, k.fx_px, k.fy_px, PAD_SIZE_M, (1.0, 1.0))
+        assert lo == hi == pytest.approx(math.sqrt(w_px * h_px), rel=0.005), height_m
+
+
+def with_decoy(image: np.ndarray, truth: np.ndarray, scale: float, at: tuple[float, float]
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``image`` with a copy of its pad, ``scale`` times as large, centred at ``at``; its corners.
+
+    The copy is the rendered pad (and a little ground) resized: a second, smaller pad on the
+    ground, as a bright blob on grass looks to a plain template.
+    """
+    x0, y0 = np.floor(truth.min(axis=0)).astype(int) - 4
+    x1, y1 = np.ceil(truth.max(axis=0)).astype(int) + 4
+    crop = cv2.resize(image[y0:y1, x0:x1], None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    ch, cw = crop.shape[:2]
+    px, py = int(round(at[0] - cw / 2)), int(round(at[1] - ch / 2))
+    out = image.copy()
+    out[py:py + ch, px:px + cw] = crop
+    corners = ((truth - (x0 - 0.5, y0 - 0.5)) * (cw / (x1 - x0), ch / (y1 - y0))
+               + (px - 0.5, py - 0.5))
+    return out, corners
+
+
+@pytest.mark.parametrize("name", ["auto", "global"])
+def test_the_height_bounds_the_pad_size_searched_and_accepted(pads, renderers, name):
+    """A second, 3x smaller copy of the pad is in view: the height's band picks each of the two.
+
+    Truth: the renderer's corners for the pad, those corners scaled with the copy for the decoy.
+    """
+    k = renderers["paper"].intrinsics
+    height_m = 2.0
+    image, truth = shot(renderers["paper"], height_m, 0.7, (-0.6, 0.5))
+    image, decoy = with_decoy(image, truth, 1.0 / 3.0, (480.0, 120.0))
+    band = (0.5, 2.0)
+    backend = make_backend(name, pads["paper"])
+    for seen_from_m, expected in [(height_m, truth), (3.0 * height_m, decoy)]:
+        sides = expected_sides_px(seen_from_m, k.fx_px, k.fy_px, PAD_SIZE_M, band)
+        backend.reset()
+        det = backend.detect(image, None, sides)
+        assert det.valid, (seen_from_m, det.reason)
+        err_px, _ = corner_error(det.corners_px, expected, SYMMETRIC_TURNS["paper"])
+        assert err_px <= 2.0, (seen_from_m, err_px)
+    # From 20 m nothing in view is small enough: no pad, and the reason says why when the search
+    # found one outside the band.
+    backend.reset()
+    det = backend.detect(image, None, expected_sides_px(20.0, k.fx_px, k.fy_px, PAD_SIZE_M, band))
+    assert not det.valid and det.centroid_px is None
+
+
+@pytest.mark.parametrize("name", ["direct", "feature", "fiducial"])
+def test_a_detection_outside_the_height_band_is_invalid(pads, renderers, name):
+    kind = "fiducial" if name == "fiducial" else "default"
+    k = renderers[kind].intrinsics
+    image, truth = shot(renderers[kind], 3.5, 0.3, (0.2, -0.1))
+    backend = make_backend(name, pads[kind])
+    prior = truth_prior(truth) if name == "direct" else None
+    right = expected_sides_px(3.5, k.fx_px, k.fy_px, PAD_SIZE_M, (0.5, 2.0))
+    assert backend.detect(image, prior, right).valid
+    backend.reset()
+    wrong = expected_sides_px(1.0, k.fx_px, k.fy_px, PAD_SIZE_M, (0.5, 2.0))  # 3.5x larger
+    det = backend.detect(image, prior, wrong)
+    assert not det.valid and "the height allows" in det.reason, det.reason
+    assert det.centroid_px is None and det.homography is None

@@ -12,16 +12,21 @@ import pytest
 
 from schemas import (
     CameraIntrinsics,
+    FlightMode,
     Frame,
+    GatewayPhase,
     Header,
+    LandedState,
     Observation,
     ServiceStatus,
+    Telemetry,
     TrackState,
     TrackStatus,
     keys,
 )
 from services.assets import DEFAULT_PAD_PATH, load_pad
-from services.detector.__main__ import prior_for
+from services.detector.__main__ import prior_for, sides_for
+from services.detector.settings import DetectorSettings
 from services.sim.camera_model import Renderer, pad_corners_px
 from tests.conftest import REPO, put
 
@@ -52,6 +57,63 @@ def test_prior_for_uses_only_fresh_tracking_states() -> None:
     assert prior_for(state(1_000_000_000, TrackStatus.COASTING), frame, 0.5) is None
     assert prior_for(state(1_000_000_000, TrackStatus.LOST), frame, 0.5) is None
     assert prior_for(state(100_000_000), frame, 0.5) is None  # 1 s old
+
+
+def telemetry_at(stamp_ns: int, height_m: float, rangefinder_m: float | None) -> Telemetry:
+    return Telemetry(header=Header(vehicle="test1", stamp_ns=stamp_ns), time_boot_ms=1,
+                     position_ned_m=(0.0, 0.0, -height_m), velocity_ned_mps=(0.0, 0.0, 0.0),
+                     roll_rad=0.0, pitch_rad=0.0, yaw_rad=0.0, height_agl_m=height_m, armed=True,
+                     flight_mode=FlightMode.OFFBOARD, landed_state=LandedState.IN_AIR,
+                     phase=GatewayPhase.OFFBOARD, rangefinder_m=rangefinder_m)
+
+
+def test_sides_for_takes_the_rangefinder_then_the_height_of_fresh_telemetry() -> None:
+    """f = 320 / tan(1) = 205.4 px (hfov 2 rad): a 1 m pad at 4 m is 51.4 px; band 0.5-2."""
+    settings = DetectorSettings()
+    assert settings.side_band == (0.5, 2.0) and settings.pad_size_m == 1.0
+    frame = frame_at(1_000_000_000, np.zeros((H, W, 3), np.uint8))
+    f_px = 320.0 / math.tan(1.0)
+    assert sides_for(telemetry_at(1_000_000_000, 8.0, 4.0), frame, settings) == pytest.approx(
+        (0.5 * f_px / 4.0, 2.0 * f_px / 4.0))  # the rangefinder, not the 8 m
+    assert sides_for(telemetry_at(900_000_000, 4.0, None), frame, settings) == pytest.approx(
+        (0.5 * f_px / 4.0, 2.0 * f_px / 4.0))
+    assert sides_for(telemetry_at(400_000_000, 4.0, None), frame, settings) is None  # 0.6 s old
+    assert sides_for(telemetry_at(1_000_000_000, 0.05, None), frame, settings) is None  # ground
+    assert sides_for(None, frame, settings) is None
+    assert sides_for(telemetry_at(1_000_000_000, 4.0, None), frame,
+                     DetectorSettings(pad_size_m=None)) is None
+
+
+def test_the_detector_sees_only_pads_of_the_size_the_height_allows(services, peer, router,
+                                                                   recorders) -> None:
+    """Telemetry from the gateway bounds the pad's size: at a rangefinder reading of 12 m the
+    3.5 m pad (3.4x too large) is no pad; at 3.5 m it is, within the renderer's truth.
+
+    The detector waits for the telemetry of each frame's instant (``telemetry_wait_s``, as in
+    lockstep), so which reading bounds which frame does not depend on the bus's order.
+    """
+    observations = recorders.record(keys.OBSERVATION, Observation)
+    detector = services("detector", PADLAND_DETECTOR_TEMPLATE_PATH=str(PAPER_PAD),
+                        PADLAND_DETECTOR_BACKGROUND_ACQUISITION="false",
+                        PADLAND_DETECTOR_TELEMETRY_WAIT_S="10")
+    renderer = Renderer(load_pad(PAPER_PAD), 1.0, ground_seed=3)
+    vehicle, pad = np.array([0.0, 0.0, -3.5]), np.array([0.3, -0.2, 0.0])
+    image = renderer.render(vehicle, 0.1, pad, 0.5)
+    truth = pad_corners_px(vehicle, 0.1, pad, 0.5, 1.0, renderer.mounting, renderer.intrinsics)
+    t0_ns = time.time_ns()
+    for k, reading_m in enumerate((12.0, 3.5, 12.0), start=1):
+        stamp_ns = t0_ns + k * 50_000_000
+        put(peer, router.vehicle, keys.FRAME, frame_at(stamp_ns, image))
+        put(peer, router.vehicle, keys.TELEMETRY, telemetry_at(stamp_ns, 3.5, reading_m))
+        obs = observations.wait_for(lambda m, k=k: m[k - 1] if len(m) >= k else None)
+        if reading_m == 12.0:  # no size searched or tracked reaches the pad's
+            assert not obs.valid and obs.centroid_px is None, obs
+        else:
+            assert obs.valid, obs.reason
+            corners = np.array(obs.corners_px)
+            assert min(np.abs(np.roll(corners, r, axis=0) - truth).max() for r in (0, 2)) < 1.5
+    code, out = detector.stop()
+    assert code == 0, out
 
 
 def test_auto_backend_service_finds_the_paper_pad_with_a_prior(services, peer, router,

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Any
 
 import zenoh
 
-from schemas import Frame, Observation, TrackState, TrackStatus, keys
+from schemas import Frame, Observation, Telemetry, TrackState, TrackStatus, keys
 from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.detector.backends import (
     AutoBackend,
     Backend,
     BackendParams,
     Prior,
+    Sides,
+    expected_sides_px,
     make_backend,
     prior_from_state,
 )
@@ -30,6 +33,7 @@ from services.runtime import (
 
 EXIT_TEMPLATE_ERROR = 2
 NS_PER_S = 1e9
+MIN_BOUNDING_HEIGHT_M = 0.1  # [m] below this (on the ground) the height bounds no pad size
 
 
 def params_from(settings: DetectorSettings) -> BackendParams:
@@ -82,6 +86,26 @@ def prior_for(state: TrackState | None, frame: Frame, max_age_s: float) -> Prior
     return prior_from_state(state.x, dt_s)
 
 
+def sides_for(telemetry: Telemetry | None, frame: Frame, settings: DetectorSettings
+              ) -> Sides | None:
+    """The pad sides [px] the vehicle's height allows in ``frame``; None if unknown.
+
+    The height is the rangefinder's reading when there is one (it sees a raised pad), else the
+    autopilot's height; none without a pad size or fresh telemetry, or below 0.1 m.
+    """
+    if telemetry is None or settings.pad_size_m is None:
+        return None
+    if abs(frame.header.stamp_ns - telemetry.header.stamp_ns) / NS_PER_S \
+            > settings.telemetry_max_age_s:
+        return None
+    height_m = (telemetry.rangefinder_m if telemetry.rangefinder_m is not None
+                else telemetry.height_agl_m)
+    if not height_m >= MIN_BOUNDING_HEIGHT_M:
+        return None
+    k = frame.intrinsics
+    return expected_sides_px(height_m, k.fx_px, k.fy_px, settings.pad_size_m, settings.side_band)
+
+
 def run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSettings,
         backend: Backend, stop: threading.Event) -> int:
     """Detect until stopped."""
@@ -98,17 +122,27 @@ def _run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSe
          backend: Backend | BackgroundAcquisition, stop: threading.Event) -> int:
     with Bus(session, bus_settings, "detector", stop) as bus:
         frames = bus.subscribe(keys.FRAME, Frame, depth=1)
-        bus.subscribe(keys.TRACK_STATE, TrackState, depth=1)
+        states = bus.subscribe(keys.TRACK_STATE, TrackState, depth=1)
+        bus.subscribe(keys.TELEMETRY, Telemetry, depth=1)
         observations = bus.publisher(keys.OBSERVATION, Observation)
         bus.announce()
         state: TrackState | None = None
+        telemetry: Telemetry | None = None
         name = f"{backend.name}/{settings.method}" if backend.name == "feature" else backend.name
         last_obs_ns: int | None = None  # stamp of the newest observation published
-        # False after a wait for the tracker timed out, until it is heard again
-        tracker_heard = True
+        # False after a wait for the tracker (the gateway's telemetry) timed out, until heard
+        tracker_heard = telemetry_heard = True
+
+        def take(received: Any) -> None:
+            nonlocal state, tracker_heard, telemetry, telemetry_heard
+            if received.subscription is states:
+                state, tracker_heard = received.message, True
+            else:
+                telemetry, telemetry_heard = received.message, True
+
         while (got := bus.receive()) is not None:
             if got.subscription is not frames:
-                state, tracker_heard = got.message, True
+                take(got)
                 continue
             frame: Frame = got.message
             # The prior for this frame is the state derived from the previous observation. Take
@@ -116,24 +150,40 @@ def _run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSe
             # (prior_wait_s > 0), if that state has not come yet, wait for it briefly: otherwise
             # the prior, hence the detection, would depend on how the bus happened to order two
             # streams and the run would not repeat. A silent tracker costs one wait, not one per
-            # frame. In real time nothing waits: the newest state is the prior.
-            deadline = time.monotonic() + settings.prior_wait_s
+            # frame. In real time nothing waits: the newest state is the prior. Likewise, in
+            # lockstep (telemetry_wait_s > 0), the telemetry of the frame's instant, which bounds
+            # the pad's size (as the controller waits for it).
+            t0 = time.monotonic()
             while True:
-                waiting = (tracker_heard and last_obs_ns is not None
-                           and (state is None or state.header.stamp_ns < last_obs_ns))
-                left = deadline - time.monotonic() if waiting else 0.0
+                waits = []
+                if (settings.prior_wait_s > 0 and tracker_heard and last_obs_ns is not None
+                        and (state is None or state.header.stamp_ns < last_obs_ns)):
+                    waits.append((t0 + settings.prior_wait_s, "prior"))
+                needed_ns = min(frame.header.stamp_ns, bus.clock.now_ns())
+                if (settings.telemetry_wait_s > 0 and telemetry_heard
+                        and (telemetry is None or telemetry.header.stamp_ns < needed_ns)):
+                    waits.append((t0 + settings.telemetry_wait_s, "telemetry"))
+                left = min(d for d, _ in waits) - time.monotonic() if waits else 0.0
                 if (more := bus.receive(timeout_s=max(left, 0.0))) is None:
-                    if waiting and not bus.stop.is_set():
-                        tracker_heard = False
-                        bus.counters.count("prior_wait_timeouts")
-                    break
+                    if not waits or bus.stop.is_set():
+                        break
+                    now = time.monotonic()
+                    for d, what in waits:
+                        if d <= now:  # this wait ran out: no more waiting for it until heard
+                            bus.counters.count(f"{what}_wait_timeouts")
+                            if what == "prior":
+                                tracker_heard = False
+                            else:
+                                telemetry_heard = False
+                    continue
                 if more.subscription is frames:
                     frame = more.message
                 else:
-                    state, tracker_heard = more.message, True
+                    take(more)
             if bus.stop.is_set():
                 break
-            det = backend.detect(frame.image(), prior_for(state, frame, settings.prior_max_age_s))
+            det = backend.detect(frame.image(), prior_for(state, frame, settings.prior_max_age_s),
+                                 sides_for(telemetry, frame, settings))
             observations.put(observation(bus, frame, det, name))
             last_obs_ns = frame.header.stamp_ns
             bus.counters.count("valid", int(det.valid))

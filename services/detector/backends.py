@@ -1,9 +1,11 @@
 """Detector backends behind the one :class:`~.detector.Detection` (pure core, no I/O).
 
-Every backend has a ``name``, ``detect(image, prior=None) -> Detection`` and ``reset()``; build
-one with :func:`make_backend`. The tracker's prediction for the frame, when there is one, comes
-in as a :class:`Prior`; backends may keep temporal state (the last good homography), which
-``reset()`` forgets.
+Every backend has a ``name``, ``detect(image, prior=None, sides_px=None) -> Detection`` and
+``reset()``; build one with :func:`make_backend`. The tracker's prediction for the frame, when
+there is one, comes in as a :class:`Prior`; the pad sides the vehicle's height allows, when it is
+known, as ``sides_px`` (:func:`expected_sides_px`): a detection outside them is invalid, and the
+global search looks for no other sizes. Backends may keep temporal state (the last good
+homography), which ``reset()`` forgets.
 
 - ``feature``: SIFT / ORB keypoints, ratio test, RANSAC / MAGSAC++ (:class:`.PadDetector`); with
   a prior it searches a region of interest around the predicted pad, downscaled when the pad
@@ -70,6 +72,42 @@ class Prior:
     height_px: float
     theta_rad: float
     homography: np.ndarray | None = None
+
+
+Sides = tuple[float, float]  # [px] (smallest, largest) side sqrt(O_w O_h) a detection may have
+
+
+def expected_sides_px(distance_m: float, fx_px: float, fy_px: float, pad_size_m: float,
+                      band: tuple[float, float]) -> Sides:
+    """The pad sides [px] a detection may have when the camera is ``distance_m`` above the pad.
+
+    A pinhole camera looking straight down at a plane ``distance_m`` away sees a square of side
+    ``pad_size_m`` as ``sqrt(fx fy) pad_size_m / distance_m`` px anywhere in the image; tilt,
+    lens distortion, a rangefinder read along a tilted axis or ending on the ground beside a
+    raised pad change that by factors that ``band`` (low, high) must cover.
+    """
+    side = math.sqrt(fx_px * fy_px) * pad_size_m / distance_m
+    return (band[0] * side, band[1] * side)
+
+
+def within_sides(det: Detection, sides_px: Sides | None) -> Detection:
+    """``det``, or an invalid detection if its side lies outside ``sides_px`` (None: any)."""
+    if sides_px is None or not det.valid:
+        return det
+    side = math.sqrt(float(det.width_px) * float(det.height_px))  # type: ignore[arg-type]
+    if sides_px[0] <= side <= sides_px[1]:
+        return det
+    return Detection(False, f"pad side {side:.0f} px outside the {sides_px[0]:.0f}-"
+                     f"{sides_px[1]:.0f} px the height allows", matches=det.matches,
+                     inliers=det.inliers, backend=det.backend, score=det.score,
+                     search_region_px=det.search_region_px)
+
+
+def _both(a: Sides | None, b: Sides | None) -> Sides | None:
+    """Sides within both bands (None: no bound); may be empty (low > high)."""
+    if a is None or b is None:
+        return a if b is None else b
+    return (max(a[0], b[0]), min(a[1], b[1]))
 
 
 @dataclass(frozen=True)
@@ -177,7 +215,8 @@ class Backend(Protocol):
 
     name: str
 
-    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+    def detect(self, image: np.ndarray, prior: Prior | None = None,
+               sides_px: Sides | None = None) -> Detection:
         """Detect the pad; ``image`` uint8 gray or BGR, not modified."""
         ...
 
@@ -265,14 +304,15 @@ class FeatureBackend:
                                    # (320 px: what it was before track_pad_px went to 120).
                                    max(2.0 * self.params.track_pad_px, 320.0))
 
-    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+    def detect(self, image: np.ndarray, prior: Prior | None = None,
+               sides_px: Sides | None = None) -> Detection:
         """Detect the pad, in the region around ``prior`` if given (see :meth:`region`)."""
         gray = to_gray(image)
         region = self.region(gray.shape[1], gray.shape[0], prior)
         det = self.detector.detect(gray, region)
         det.backend = self.name
         det.search_region_px = _region_tuple(region)
-        return det
+        return within_sides(det, sides_px)
 
     def reset(self) -> None:
         """Nothing to forget: the feature backend has no temporal state."""
@@ -660,12 +700,14 @@ class DirectBackend:
             return [prior.homography]
         return [homography_from_prior(prior, self.template_size_px, k) for k in range(4)]
 
-    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+    def detect(self, image: np.ndarray, prior: Prior | None = None,
+               sides_px: Sides | None = None) -> Detection:
         """Refine from the last homography or the prior (see :meth:`starts`)."""
         gray = to_gray(image)
         best = Detection(False, "direct: no last homography and no prior", backend=self.name)
         for H0 in self.starts(prior):  # noqa: N806
-            det = self.refine(gray, H0, self.name, self.params.direct_min_correlation)
+            det = within_sides(self.refine(gray, H0, self.name,
+                                           self.params.direct_min_correlation), sides_px)
             if det.valid and (not best.valid or (det.score or 0) > (best.score or 0)):
                 best = det
             elif not best.valid:
@@ -953,8 +995,9 @@ class GlobalBackend:
                          search_region_px=_region_tuple(region))
         for _, x, y, side, angle in self.candidates(gray, region, sizes_px):
             H0 = _similarity(self.template_size_px, (x, y), side, angle)  # noqa: N806
-            det = self.direct.refine(gray, H0, name, self.params.global_min_correlation,
-                                     acquiring=True)
+            det = within_sides(self.direct.refine(gray, H0, name,
+                                                  self.params.global_min_correlation,
+                                                  acquiring=True), sizes_px)
             det.search_region_px = _region_tuple(region)
             if det.valid and (not best.valid or (det.score or 0) > (best.score or 0)):
                 best = det
@@ -962,8 +1005,12 @@ class GlobalBackend:
                 best = det
         return best
 
-    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
-        """Search around the prior (sizes 0.6-1.6x the prior's) if given, else the frame."""
+    def detect(self, image: np.ndarray, prior: Prior | None = None,
+               sides_px: Sides | None = None) -> Detection:
+        """Search around the prior (sizes 0.6-1.6x the prior's) if given, else the frame.
+
+        Only sizes within ``sides_px`` too, when given.
+        """
         gray = to_gray(image)
         if prior is not None:
             side = math.sqrt(max(prior.width_px * prior.height_px, 1.0))
@@ -971,8 +1018,9 @@ class GlobalBackend:
                                          self.params.roi_margin_frac, self.params.roi_min_side_px,
                                          1e9)
             if region is not None:
-                return self.search(gray, region, (0.6 * side, 1.6 * side), self.name)
-        return self.search(gray, None, None, self.name)
+                return self.search(gray, region, _both((0.6 * side, 1.6 * side), sides_px),
+                                   self.name)
+        return self.search(gray, None, sides_px, self.name)
 
 
 class FiducialBackend:
@@ -1040,7 +1088,8 @@ class FiducialBackend:
     def reset(self) -> None:
         """Nothing to forget (markers are found per frame)."""
 
-    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+    def detect(self, image: np.ndarray, prior: Prior | None = None,
+               sides_px: Sides | None = None) -> Detection:
         """Find the markers, in the region around the prior if given, else the whole frame."""
         gray = to_gray(image)
         region = None
@@ -1048,9 +1097,9 @@ class FiducialBackend:
             region = SearchRegion.around(prior_corners(prior), gray.shape[1], gray.shape[0],
                                          self.params.roi_margin_frac, self.params.roi_min_side_px,
                                          1e9)
-        det = self.search(gray, region)
+        det = within_sides(self.search(gray, region), sides_px)
         if not det.valid and region is not None:
-            det = self.search(gray, None)
+            det = within_sides(self.search(gray, None), sides_px)
         return det
 
     def search(self, gray: np.ndarray, region: SearchRegion | None,
@@ -1143,21 +1192,26 @@ class AutoBackend:
         """Frames in a row without the pad."""
         return self._misses
 
-    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
-        """Track from the last homography, else acquire (see the class docstring)."""
+    def detect(self, image: np.ndarray, prior: Prior | None = None,
+               sides_px: Sides | None = None) -> Detection:
+        """Track from the last homography, else acquire (see the class docstring).
+
+        Both only within ``sides_px`` when given: a track that leaves them is lost.
+        """
         gray = to_gray(image)
         last = self._last_H
-        det = self.track(gray, prior)
+        det = self.track(gray, prior, sides_px)
         if det is None or not det.valid:
             if self.search_due():
-                det = self.acquire(gray, prior, last)
+                det = self.acquire(gray, prior, last, sides_px)
             else:
                 det = Detection(False, f"lost for {self._misses} frames: searching every "
                                 f"{self.search_period}th frame", backend=self.name)
         self.settle(det)
         return det
 
-    def track(self, gray: np.ndarray, prior: Prior | None) -> Detection | None:
+    def track(self, gray: np.ndarray, prior: Prior | None,
+              sides_px: Sides | None = None) -> Detection | None:
         """Step 1: ECC from the last homography (moved by the prior); None without one.
 
         A miss while the last pad was larger than the frame's shorter side starts the
@@ -1167,7 +1221,8 @@ class AutoBackend:
             return None
         H0 = (self._last_H if prior is None  # noqa: N806
               else moved_by_prior(self._last_H, self.template_size_px, prior))
-        det = self.direct.refine(gray, H0, "auto/direct", self.params.direct_min_correlation)
+        det = within_sides(self.direct.refine(gray, H0, "auto/direct",
+                                              self.params.direct_min_correlation), sides_px)
         if not det.valid and math.sqrt(_quad_area(project(
                 self._last_H, template_points(*self.template_size_px))[:4])) > min(gray.shape):
             self._throttle_from = self._misses
@@ -1202,7 +1257,7 @@ class AutoBackend:
         return (self._misses - start) % self.search_period == 0
 
     def acquire(self, gray: np.ndarray, prior: Prior | None,
-                last: np.ndarray | None) -> Detection:
+                last: np.ndarray | None, sides_px: Sides | None = None) -> Detection:
         """Step 2: acquisition around the prior (else ``last``), then in the full frame.
 
         It changes no tracking state (the last homography, the misses), so it may run on
@@ -1210,9 +1265,9 @@ class AutoBackend:
         meanwhile (:class:`services.detector.background.BackgroundAcquisition`).
         """
         region, side = self._acquisition_region(gray, prior, last)
-        det = self._acquire(gray, region, side)
+        det = self._acquire(gray, region, side, sides_px)
         if not det.valid and region is not None:
-            det = self._acquire(gray, None, None)  # fall back to the full frame
+            det = self._acquire(gray, None, None, sides_px)  # fall back to the full frame
         return det
 
     def settle(self, det: Detection) -> None:
@@ -1237,13 +1292,13 @@ class AutoBackend:
         return region, math.sqrt(max(_quad_area(corners), 1.0))
 
     def _acquire(self, gray: np.ndarray, region: SearchRegion | None,
-                 side_px: float | None) -> Detection:
+                 side_px: float | None, sides_px: Sides | None) -> Detection:
         if self.fiducial is not None:
-            det = self.fiducial.search(gray, region, "auto/fiducial")
+            det = within_sides(self.fiducial.search(gray, region, "auto/fiducial"), sides_px)
             if det.valid:
                 return det
         sizes = None if side_px is None else (0.6 * side_px, 1.6 * side_px)
-        return self.global_search.search(gray, region, sizes, "auto/global")
+        return self.global_search.search(gray, region, _both(sizes, sides_px), "auto/global")
 
 
 def make_backend(name: str, template_image: np.ndarray,

@@ -19,7 +19,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from services.detector.backends import AutoBackend, Prior
+from services.detector.backends import AutoBackend, Prior, Sides
 from services.detector.detector import Detection, to_gray
 
 
@@ -45,7 +45,8 @@ class BackgroundAcquisition:
         self.searches = 0  # acquisitions started
         self.adopted = 0  # acquisitions that found the pad and were tracked from
 
-    def detect(self, image: np.ndarray, prior: Prior | None = None) -> Detection:
+    def detect(self, image: np.ndarray, prior: Prior | None = None,
+               sides_px: Sides | None = None) -> Detection:
         """This frame's detection, never waiting for an acquisition."""
         gray = to_gray(image)
         if self._pending is not None and self._pending.done():
@@ -54,14 +55,14 @@ class BackgroundAcquisition:
                 self.backend.settle(found)
                 self.adopted += 1
         last = self.backend.last_homography
-        det = self.backend.track(gray, prior)
+        det = self.backend.track(gray, prior, sides_px)
         if det is not None and det.valid:
             self.backend.settle(det)
             self._since_search = 0
             return det
         self._since_search += 1
         if self._pending is None and self._search_due():
-            self._pending = self._pool.submit(self.backend.acquire, gray, prior, last)
+            self._pending = self._pool.submit(self.backend.acquire, gray, prior, last, sides_px)
             self._since_search = 0
             self.searches += 1
             reason = "acquiring in the background"

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import ClassVar, Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import SettingsConfigDict
 
 from services.runtime.settings import ServiceSettings
@@ -43,6 +43,17 @@ class DetectorSettings(ServiceSettings):
     fiducial_dictionary: str = "DICT_APRILTAG_36h11"
     fiducial_ids: tuple[int, ...] = ()  # empty: every marker found in the template
     prior_max_age_s: float = Field(default=0.5, gt=0.0)  # older tracker states are not used
+    # The pad's side [m] (None: unknown). With the vehicle's height (telemetry: the rangefinder
+    # when it has a reading, else the autopilot's height) it bounds the pad's apparent side to
+    # side_band x its pinhole value (backends.expected_sides_px): nothing of another size is
+    # searched for or accepted. A bright blob on the grass can pass for a tiny plain pad; at
+    # the height it was seen from, the pad is several times larger.
+    pad_size_m: float | None = Field(default=1.0, gt=0.0, le=50.0)
+    side_band: tuple[float, float] = (0.5, 2.0)
+    telemetry_max_age_s: float = Field(default=0.5, gt=0.0)  # older telemetry bounds nothing
+    # [s] wall; in lockstep, the longest wait for the telemetry of the frame's instant (as the
+    # controller's telemetry_wait_s), so that the bound, hence the run, repeats. 0 in flight.
+    telemetry_wait_s: float = Field(default=0.0, ge=0.0)
     # [s] wall; longest wait for the tracker's state derived from the previous observation
     # before detecting without it (then no more waiting until the tracker is heard again).
     # 0 in flight; padland up sets 0.5 in lockstep, where that state always comes first.
@@ -51,3 +62,10 @@ class DetectorSettings(ServiceSettings):
     # waits for one (services/detector/background.py). padland up turns it off in lockstep,
     # where a run must repeat and so cannot depend on when a thread finishes.
     background_acquisition: bool = True
+
+    @field_validator("side_band")
+    @classmethod
+    def _band_around_one(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not 0.0 < v[0] < 1.0 < v[1]:
+            raise ValueError(f"side_band must be (low, high) with 0 < low < 1 < high, got {v}")
+        return v

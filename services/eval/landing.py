@@ -39,7 +39,7 @@ from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.controller.__main__ import to_setpoint, track_input, vehicle_input
 from services.controller.landing import LandingController, LandingInputs
 from services.controller.settings import ControllerSettings, camera_kwargs
-from services.detector.__main__ import observation, prior_for
+from services.detector.__main__ import observation, prior_for, sides_for
 from services.detector.__main__ import params_from as detector_params_from
 from services.detector.backends import make_backend
 from services.detector.settings import DetectorSettings
@@ -294,7 +294,8 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         if shot.image is not None:
             frame = Frame.from_image(bus.header(shot.stamp_ns), shot.image, intrinsics)
             det = detector.detect(frame.image(), prior_for(
-                state_seen_by_detector, frame, detector_settings.prior_max_age_s))
+                state_seen_by_detector, frame, detector_settings.prior_max_age_s),
+                sides_for(telemetry, frame, detector_settings))
             obs = observation(bus, frame, det, detector_name)
             est = track.step(obs.header.stamp_ns / NS_PER_S, obs.z() if obs.valid else None)
         if obs is not None and not est.ignored:

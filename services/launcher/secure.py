@@ -12,7 +12,8 @@ role        publishes                                  subscribes to
 =========== ========================================== =========================================
 sim         camera/frame, sim/ground_truth, sim/clock  -
 camera      camera/frame (flight, when no sim runs)    -
-detector    detector/observation                       camera/frame, tracker/state, sim/clock
+detector    detector/observation                       camera/frame, tracker/state,
+                                                       gateway/telemetry, sim/clock
 tracker     tracker/state                              detector/observation, sim/clock
 controller  controller/setpoint                        tracker/state, gateway/telemetry, sim/clock
 gateway     gateway/telemetry, gateway/sent            controller/setpoint, tracker/state,
@@ -52,7 +53,8 @@ ROLES: dict[str, tuple[tuple[tuple[str, str], ...], tuple[tuple[str, str], ...]]
     "camera": ((keys.FRAME,), ()),
     # The detector reads the track state for its region of interest; the gateway, for
     # LANDING_TARGET (landing_mode landing_target).
-    "detector": ((keys.OBSERVATION,), (keys.FRAME, keys.TRACK_STATE, keys.SIM_CLOCK)),
+    "detector": ((keys.OBSERVATION,), (keys.FRAME, keys.TRACK_STATE, keys.TELEMETRY,
+                                       keys.SIM_CLOCK)),
     "tracker": ((keys.TRACK_STATE,), (keys.OBSERVATION, keys.SIM_CLOCK)),
     "controller": ((keys.SETPOINT,), (keys.TRACK_STATE, keys.TELEMETRY, keys.SIM_CLOCK)),
     "gateway": ((keys.TELEMETRY, keys.SETPOINT_SENT),

@@ -567,14 +567,16 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
                  "PYTHONUNBUFFERED": "1", LAUNCHER_PID_ENV: str(os.getpid()), **opts.extra_env}
     if opts.lockstep and px4 is None and "PADLAND_SIM_LOCKSTEP" not in opts.extra_env:
         # In lockstep the tracker's state for frame k always precedes frame k + 1: the detector
-        # waits for it, so its prior, hence the landing, repeats; the controller likewise waits
-        # for the telemetry of the frame's instant (the sim sends it); the detector acquires in
+        # waits for it, so its prior, hence the landing, repeats; the controller and the
+        # detector likewise wait for the telemetry of the frame's instant (the sim sends it;
+        # it bounds the detector's pad size and drives the controller); the detector acquires in
         # line (a worker's finishing time would change the run); and the sim publishes no
         # frame (in real time) before its gateway has engaged lockstep. No message is dropped
         # on a full send queue: a lost frame would stall the sim and change the run.
         for var, value in (("PADLAND_DETECTOR_PRIOR_WAIT_S", LOCKSTEP_PRIOR_WAIT_S),
                            ("PADLAND_DETECTOR_BACKGROUND_ACQUISITION", "false"),
                            ("PADLAND_CONTROLLER_TELEMETRY_WAIT_S", LOCKSTEP_PRIOR_WAIT_S),
+                           ("PADLAND_DETECTOR_TELEMETRY_WAIT_S", LOCKSTEP_PRIOR_WAIT_S),
                            ("PADLAND_ZENOH_CONGESTION_CONTROL", "block"),
                            ("PADLAND_SIM_LOCKSTEP_START_WAIT_S", LOCKSTEP_START_WAIT_S)):
             if var not in os.environ:
