@@ -69,8 +69,8 @@ def telemetry_at(stamp_ns: int, height_m: float, rangefinder_m: float | None) ->
 
 def test_sides_for_takes_the_rangefinder_then_the_height_of_fresh_telemetry() -> None:
     """f = 320 / tan(1) = 205.4 px (hfov 2 rad): a 1 m pad at 4 m is 51.4 px; band 0.5-2."""
-    settings = DetectorSettings()
-    assert settings.side_band == (0.5, 2.0) and settings.pad_size_m == 1.0
+    settings = DetectorSettings(side_band=(0.5, 2.0))
+    assert settings.pad_size_m == 1.0
     frame = frame_at(1_000_000_000, np.zeros((H, W, 3), np.uint8))
     f_px = 320.0 / math.tan(1.0)
     assert sides_for(telemetry_at(1_000_000_000, 8.0, 4.0), frame, settings) == pytest.approx(

@@ -47,9 +47,14 @@ class DetectorSettings(ServiceSettings):
     # when it has a reading, else the autopilot's height) it bounds the pad's apparent side to
     # side_band x its pinhole value (backends.expected_sides_px): nothing of another size is
     # searched for or accepted. A bright blob on the grass can pass for a tiny plain pad; at
-    # the height it was seen from, the pad is several times larger.
+    # the height it was seen from, the pad is several times larger. Measured over 50 in-process
+    # landings (5 pads incl. an unseen one; default, windy, elevated-pad, far-start, moving;
+    # 68807 detections matching the truth): the side was 0.575-1.922x the band's centre (0.1 %
+    # and 99.9 % at 0.77 and 1.69; 1.92 on the elevated pad, the rangefinder reading the ground
+    # beside it). A raised pad without a rangefinder is larger still: widen the band or set
+    # pad_size_m to null.
     pad_size_m: float | None = Field(default=1.0, gt=0.0, le=50.0)
-    side_band: tuple[float, float] = (0.5, 2.0)
+    side_band: tuple[float, float] = (0.45, 2.5)
     telemetry_max_age_s: float = Field(default=0.5, gt=0.0)  # older telemetry bounds nothing
     # [s] wall; in lockstep, the longest wait for the telemetry of the frame's instant (as the
     # controller's telemetry_wait_s), so that the bound, hence the run, repeats. 0 in flight.
