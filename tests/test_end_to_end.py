@@ -58,8 +58,11 @@ def test_default_landing(default_landing: dict) -> None:
     sim = default_landing["services"]["sim"]
     # Every frame was answered by a setpoint derived from it, none by the timeout.
     assert sim["lockstep_engaged"] == 1 and sim["lockstep_timeouts"] == 0
-    # (The first few frames may come before lockstep engages.)
-    assert default_landing["services"]["gateway"]["setpoints_forwarded"] >= sim["frames"] - 5
+    # (The first few frames may come before lockstep engages; a dropped frame, 1 % in the
+    # default scenario, has no setpoint.)
+    assert sim["frames_dropped"] > 0  # the default scenario: realistic, with drops
+    assert default_landing["services"]["gateway"]["setpoints_forwarded"] >= (
+        sim["frames"] - sim["frames_dropped"] - 5)
 
 
 def test_same_seed_same_landing(default_landing: dict, tmp_path: Path) -> None:

@@ -24,6 +24,7 @@ from services.runtime import (
     Bus,
     BusSettings,
     Received,
+    lockstep_instant_ns,
     open_session,
     start_service,
 )
@@ -58,7 +59,10 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: ControllerS
     controller = LandingController(settings.landing_config())
     with Bus(session, bus_settings, "controller", stop) as bus:
         states = bus.subscribe(keys.TRACK_STATE, TrackState, depth=16)
-        bus.subscribe(keys.TELEMETRY, Telemetry, depth=1)
+        # Every telemetry message, not the newest only: each attitude goes into the tilt
+        # compensation's history, and which ones a newest-only inbox kept would depend on
+        # timing (a lockstep run with a body-fixed camera differed by 0.001 deg).
+        bus.subscribe(keys.TELEMETRY, Telemetry, depth=16)
         setpoints = bus.publisher(keys.SETPOINT, Setpoint)
         bus.announce()
         telemetry: Telemetry | None = None
@@ -87,19 +91,28 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: ControllerS
                 # waited for: it comes on another path (sim, MAVLink, gateway) and would
                 # otherwise race the frame's (camera, detector, tracker), and the run would not
                 # repeat. That instant is the sim's clock, paused at the frame (a jittered
-                # frame stamp may lie after it), or the frame's stamp if earlier.
+                # frame stamp may lie after it), or the frame's stamp if earlier, once the
+                # frame's tick has come (services.runtime.lockstep_instant_ns).
                 deadline = time.monotonic() + settings.telemetry_wait_s
                 while True:
-                    needed_ns = min(queued[0].header.stamp_ns, bus.clock.now_ns())
+                    clock_ns = bus.clock.now_ns()
+                    stamp_ns = queued[0].header.stamp_ns
+                    needed_ns = lockstep_instant_ns(clock_ns, stamp_ns)  # None before its tick
                     waiting = (settings.telemetry_wait_s > 0 and telemetry_heard
-                               and (telemetry is None or telemetry.header.stamp_ns < needed_ns))
+                               and (needed_ns is None or telemetry is None
+                                    or telemetry.header.stamp_ns < needed_ns))
                     left = deadline - time.monotonic() if waiting else 0.0
-                    if (more := bus.receive(timeout_s=max(left, 0.0))) is None:
+                    if (more := bus.receive(timeout_s=max(left, 0.0), until=(
+                            lambda s=stamp_ns: lockstep_instant_ns(bus.clock.now_ns(), s)
+                            is not None) if waiting and needed_ns is None else None)) is None:
+                        if waiting and not bus.stop.is_set() and time.monotonic() < deadline:
+                            continue  # the tick came: wait for the telemetry of that instant
                         if waiting and not bus.stop.is_set():
                             telemetry_heard = False
                             bus.counters.count("telemetry_wait_timeouts")
                             log.warning("no telemetry of the instant %.3f s within %.1f s: "
-                                        "going on with %s", needed_ns / NS_PER_S,
+                                        "going on with %s", (stamp_ns if needed_ns is None
+                                                             else needed_ns) / NS_PER_S,
                                         settings.telemetry_wait_s,
                                         "none" if telemetry is None else
                                         f"{telemetry.header.stamp_ns / NS_PER_S:.3f} s")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Any
@@ -27,9 +28,12 @@ from services.detector.settings import DetectorSettings
 from services.runtime import (
     Bus,
     BusSettings,
+    lockstep_instant_ns,
     open_session,
     start_service,
 )
+
+log = logging.getLogger("padland.detector")
 
 EXIT_TEMPLATE_ERROR = 2
 NS_PER_S = 1e9
@@ -159,12 +163,17 @@ def _run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSe
                 if (settings.prior_wait_s > 0 and tracker_heard and last_obs_ns is not None
                         and (state is None or state.header.stamp_ns < last_obs_ns)):
                     waits.append((t0 + settings.prior_wait_s, "prior"))
-                needed_ns = min(frame.header.stamp_ns, bus.clock.now_ns())
+                # The telemetry of the frame's instant (None until the frame's clock tick).
+                clock_ns = bus.clock.now_ns()
+                needed_ns = lockstep_instant_ns(clock_ns, frame.header.stamp_ns)
                 if (settings.telemetry_wait_s > 0 and telemetry_heard
-                        and (telemetry is None or telemetry.header.stamp_ns < needed_ns)):
+                        and (needed_ns is None or telemetry is None
+                             or telemetry.header.stamp_ns < needed_ns)):
                     waits.append((t0 + settings.telemetry_wait_s, "telemetry"))
                 left = min(d for d, _ in waits) - time.monotonic() if waits else 0.0
-                if (more := bus.receive(timeout_s=max(left, 0.0))) is None:
+                if (more := bus.receive(timeout_s=max(left, 0.0), until=(  # or on the tick
+                        lambda s=frame.header.stamp_ns: lockstep_instant_ns(bus.clock.now_ns(), s)
+                        is not None) if waits and needed_ns is None else None)) is None:
                     if not waits or bus.stop.is_set():
                         break
                     now = time.monotonic()
@@ -175,6 +184,12 @@ def _run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSe
                                 tracker_heard = False
                             else:
                                 telemetry_heard = False
+                                log.warning(
+                                    "no telemetry of the frame at %.3f s within %.1f s (clock "
+                                    "%.3f s): going on with %s", frame.header.stamp_ns / NS_PER_S,
+                                    settings.telemetry_wait_s, clock_ns / NS_PER_S,
+                                    "none" if telemetry is None else
+                                    f"{telemetry.header.stamp_ns / NS_PER_S:.3f} s")
                     continue
                 if more.subscription is frames:
                     frame = more.message

@@ -250,10 +250,10 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     ).landing_config())
     gateway_settings = GatewaySettings(start_altitude_m=start_altitude_m(spec))
     link = InProcessLink(gateway_settings)
-    latest: dict[str, Telemetry] = {}
+    published: list[Telemetry] = []  # the gateway's telemetry since the controller last read
     sent: list[SetpointSent] = []
     gateway = GatewayLoop.build(gateway_settings, bus, link,
-                                LocalPublisher(lambda m: latest.__setitem__("telemetry", m)),
+                                LocalPublisher(published.append),
                                 LocalPublisher(sent.append), wall_s=lambda: sim_time.ns / NS_PER_S)
 
     def settle(t_s: float) -> None:
@@ -282,11 +282,12 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         truth = world.ground_truth(bus.header(shot.stamp_ns))
         # gateway: telemetry and mission for what the autopilot just said
         settle(t_s)
-        telemetry = latest.get("telemetry", previous_telemetry)
-        # The controller's telemetry inbox keeps the newest only; each one it reads is recorded.
-        if telemetry is not None and telemetry is not previous_telemetry:
-            controller.add_attitude(telemetry.header.stamp_ns, telemetry.roll_rad,
-                                    telemetry.pitch_rad)
+        # The controller reads every telemetry message (the detector the newest): each attitude
+        # goes into its history.
+        for msg in published:
+            controller.add_attitude(msg.header.stamp_ns, msg.roll_rad, msg.pitch_rad)
+        telemetry = published[-1] if published else previous_telemetry
+        published.clear()
         previous_telemetry = telemetry
         # detector -> tracker -> controller (nothing for a dropped frame)
         obs: Observation | None = None

@@ -515,6 +515,17 @@ class Launcher:
         return "", ""
 
 
+def sim_scenario_name(opts: UpOptions) -> str:
+    """The name of the scenario the sim will fly.
+
+    ``opts.scenario``, else ``PADLAND_SIM_SCENARIO`` from ``opts.extra_env``, else from the
+    environment, else the sim's default.
+    """
+    return (opts.scenario or opts.extra_env.get("PADLAND_SIM_SCENARIO")
+            or os.environ.get("PADLAND_SIM_SCENARIO")
+            or SimSettings.model_fields["scenario"].default)
+
+
 def scenario_camera_env(opts: UpOptions) -> dict[str, str]:
     """The controller's and gateway's camera settings for the scenario the sim will fly.
 
@@ -523,11 +534,8 @@ def scenario_camera_env(opts: UpOptions) -> dict[str, str]:
     (``padland eval landing --through-services`` passes it so), else from the environment, else
     the sim's default. A variable the caller set (environment or ``extra_env``) is kept.
     """
-    name = (opts.scenario or opts.extra_env.get("PADLAND_SIM_SCENARIO")
-            or os.environ.get("PADLAND_SIM_SCENARIO")
-            or SimSettings.model_fields["scenario"].default)
     try:
-        world = scenario(name)
+        world = scenario(sim_scenario_name(opts))
     except ValueError:
         return {}  # an unknown scenario: the settings check names it
     return {k: v for k, v in camera_env(world.camera).items() if k not in opts.extra_env}
@@ -582,9 +590,14 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
             if var not in os.environ:
                 overrides[var] = str(value)
     if opts.scenario is not None:
-        # The gateway takes off to the scenario's start height.
-        overrides.update(PADLAND_SIM_SCENARIO=opts.scenario, PADLAND_GATEWAY_START_ALTITUDE_M=str(
-            scenario(opts.scenario).start.height_m))
+        overrides["PADLAND_SIM_SCENARIO"] = opts.scenario
+    try:
+        # The gateway takes off to the start height of the scenario the sim flies.
+        if "PADLAND_GATEWAY_START_ALTITUDE_M" not in {**os.environ, **opts.extra_env}:
+            overrides["PADLAND_GATEWAY_START_ALTITUDE_M"] = str(
+                scenario(sim_scenario_name(opts)).start.height_m)
+    except ValueError:
+        pass  # an unknown scenario: the settings check names it
     overrides.update(scenario_camera_env(opts))
     if opts.pad is not None:
         pad = str(opts.pad.resolve())
@@ -617,7 +630,7 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
         observer_settings = BusSettings(vehicle=vehicle,
                                         zenoh_config_file=deployment.config(OBSERVER))
     log_dir.mkdir(parents=True, exist_ok=True)
-    shown = opts.scenario or "the sim's default"
+    shown = sim_scenario_name(opts)
     out(f"padland up: {', '.join(order)} (seed {opts.seed}, scenario {shown}, "
         f"{'lockstep' if opts.lockstep else 'real time'}, logs in {log_dir})")
 
@@ -733,7 +746,8 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
     summary: Summary = summarise(
         observer.truth, observer.sent, landed_phase=observer.landed.is_set(), seed=opts.seed,
         wall_time_s=wall_time_s, outcome=outcome, pad_radius_m=opts.pad_radius_m,
-        pad=str(opts.pad) if opts.pad else None, lockstep=opts.lockstep, scenario=opts.scenario,
+        pad=str(opts.pad) if opts.pad else None, lockstep=opts.lockstep,
+        scenario=sim_scenario_name(opts),
         services=services,
         rejects=rejects)
     if summary.landed and not summary.landed_on_pad:

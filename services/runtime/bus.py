@@ -24,6 +24,7 @@ import logging
 import secrets
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -213,11 +214,13 @@ class Bus:
         return Header(vehicle=self.vehicle, stamp_ns=stamp_ns, source_wall_ns=source_wall_ns)
 
     # -- receiving --------------------------------------------------------------------------
-    def receive(self, timeout_s: float | None = None) -> Received[Any] | None:
+    def receive(self, timeout_s: float | None = None,
+                until: Callable[[], bool] | None = None) -> Received[Any] | None:
         """Wait for the next message on any subscription and return it decoded.
 
-        Blocks until a message decodes, ``timeout_s`` passes (wall time) or the service is asked
-        to stop. Payloads that fail to decode are counted and skipped.
+        Blocks until a message decodes, ``timeout_s`` passes (wall time), ``until()`` is true
+        (checked on every notification of the bus's condition, e.g. a sim clock tick) or the
+        service is asked to stop. Payloads that fail to decode are counted and skipped.
 
         Returns:
             The message, or None on timeout or stop (check ``bus.stop.is_set()``).
@@ -228,7 +231,8 @@ class Bus:
                 picked = self._pop_next()
                 if picked is None:
                     remaining = None if deadline is None else deadline - time.monotonic()
-                    if remaining is not None and remaining <= 0:
+                    if (remaining is not None and remaining <= 0) or (until is not None
+                                                                      and until()):
                         return None
                     # Wake at least every 0.2 s so a stop request set without notify is seen.
                     self._cond.wait(0.2 if remaining is None else min(remaining, 0.2))

@@ -21,6 +21,23 @@ from services.runtime.guard import ClockGuard, InputGuard, decode_reason
 
 log = logging.getLogger("padland.clock")
 
+# [ns] a frame's stamp lies at most this far after the sim's tick of its instant (the sim's stamp
+# jitter is bounded to 3 sigma, 3 ms by default); less than a camera period up to 60 FPS.
+LOCKSTEP_STAMP_SLACK_NS = 10_000_000
+
+
+def lockstep_instant_ns(clock_ns: int, stamp_ns: int) -> int | None:
+    """The sim instant of a message stamped like its frame, ``stamp_ns``; None before its tick.
+
+    In lockstep the sim's clock is paused at the frame, whose stamp may lie after it (jitter):
+    the instant is the earlier of the two, once the frame's own tick has come. The tick is sent
+    before the frame, but on another key and callback: a service may see the frame (or what
+    was derived from it) while its clock still reads the frame before's instant.
+    """
+    if clock_ns < stamp_ns - LOCKSTEP_STAMP_SLACK_NS:
+        return None
+    return min(stamp_ns, clock_ns)
+
 
 class Clock(Protocol):
     """Source of the current time in nanoseconds."""

@@ -175,8 +175,10 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: SimSettings
 
         def shoot(t_ns: int) -> tuple[Frame | None, GroundTruth]:
             """The frame (None: dropped) and its truth, at the world's current time ``t_ns``."""
-            wall_ns = time.time_ns()
             shot = world.shoot(t_ns)
+            # Stamped as it is published (schemas: ``source_wall_ns``), after its render: the
+            # latencies measured from it are the pipeline's, as a camera driver's frame would be.
+            wall_ns = time.time_ns()
             frame = None if shot.image is None else Frame.from_image(
                 bus.header(shot.stamp_ns, wall_ns), shot.image, intrinsics, settings.jpeg_quality)
             return frame, world.ground_truth(bus.header(shot.stamp_ns, wall_ns))

@@ -78,8 +78,9 @@ def run_camera_only(session: zenoh.Session, bus_settings: BusSettings, settings:
                 t_ns = next_frame_ns
                 next_frame_ns = (pose.time_ns // period_ns + 1) * period_ns
                 clocks.put(Clock(header=bus.header(t_ns)))
-                wall_ns = time.time_ns()
-                frames.put(Frame.from_image(bus.header(t_ns, wall_ns), world.render(),
+                image = world.render()
+                wall_ns = time.time_ns()  # as it is published, after its render
+                frames.put(Frame.from_image(bus.header(t_ns, wall_ns), image,
                                             world.renderer.intrinsics, settings.jpeg_quality))
                 truths.put(world.ground_truth(bus.header(t_ns, wall_ns)))
                 detail["frames"] += 1

@@ -266,6 +266,8 @@ class Px4StandIn:
         self.rangefinder = rangefinder
         # Setpoints received but not yet acting (control latency): (act at [s], target).
         self._pending: list[tuple[float, _OffboardTarget]] = []
+        # The newest setpoint scheduled under that latency, as received: (time_boot_ms, fields).
+        self._scheduled: tuple[int, tuple[float, ...]] | None = None
         self.mav = mavlink.MAVLink(None, srcSystem=self.params.system_id,
                                    srcComponent=self.params.component_id)
         self.time_s = 0.0
@@ -282,7 +284,7 @@ class Px4StandIn:
         self._has_flown = False
         self._on_ground_since_s: float | None = 0.0
         self.counters: dict[str, int] = {"setpoints_valid": 0, "setpoints_dropped": 0,
-                                         "offboard_failsafes": 0,
+                                         "setpoints_repeated": 0, "offboard_failsafes": 0,
                                          "commands": 0, "commands_unsupported": 0}
         self.streams = self.new_link("offboard")  # the default link (offboard API, 14540)
         self.texts: list[Any] = []  # every STATUSTEXT said, in order (links pick what is new)
@@ -688,6 +690,7 @@ class Px4StandIn:
         nan = float("nan")
         yaw_rate = float(msg.body_yaw_rate) if not mask & 4 else nan
         self._offboard = _OffboardTarget(np.full(3, nan), np.full(3, nan), yaw, yaw_rate, accel)
+        self._scheduled = None  # a position target after this one is a new command
         self._last_valid_setpoint_s = now_s
         self.counters["setpoints_valid"] += 1
 
@@ -706,6 +709,20 @@ class Px4StandIn:
             return np.array([float(v) if not mask & (first_bit << i) else nan
                              for i, v in enumerate(values)])
 
+        if self.params.control_latency_s > 0:
+            # Under the sim's control latency, a repeat of the newest setpoint (same stamp and
+            # fields: the gateway's stream while no new one came) only keeps offboard alive.
+            # Rotated again at reception (as PX4 does) and queued behind the newer commands, it
+            # would act in their place, at a time that depends on when the wall-clock repeat
+            # arrived: a lockstep run would not repeat (measured: 0.001 deg at touchdown).
+            fields = (frame, mask, float(msg.x), float(msg.y), float(msg.z), float(msg.vx),
+                      float(msg.vy), float(msg.vz), float(msg.yaw), float(msg.yaw_rate))
+            if self._scheduled == (int(msg.time_boot_ms), fields):
+                self._last_valid_setpoint_s = now_s
+                self.counters["setpoints_valid"] += 1
+                self.counters["setpoints_repeated"] += 1
+                return
+            self._scheduled = (int(msg.time_boot_ms), fields)
         vel = used((msg.vx, msg.vy, msg.vz), 1 << 3)
         pos = used((msg.x, msg.y, msg.z), 1)
         state, nav = self.dynamics.state, self.nav_position_ned_m()

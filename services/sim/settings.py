@@ -28,7 +28,7 @@ class SimSettings(ServiceSettings):
 
     seed: int = Field(default=1, ge=0, lt=2**32)  # numpy's seed range
     pad_path: Path | None = None  # None: the bundled services/assets/pad.png
-    scenario: str = "ideal"
+    scenario: str = "default"  # realistic (issue 6); "ideal" is the old level, noiseless sim
     scenario_overrides: dict[str, Any] = Field(default_factory=dict)
 
     home_lat_deg: float = Field(default=47.397742, ge=-90.0, le=90.0)
