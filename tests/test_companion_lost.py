@@ -7,7 +7,7 @@ import socket
 
 import pytest
 
-from schemas import FlightMode, GroundTruth, Header, Setpoint, SetpointMode, keys
+from schemas import FlightMode, GroundTruth, Header, ServiceStatus, Setpoint, SetpointMode, keys
 from services.gateway import px4_protocol as px4
 from services.gateway.companion_lost import (
     MAV_CMD_NAV_RETURN_TO_LAUNCH,
@@ -85,6 +85,7 @@ def test_controller_rtl_final_action_returns_home_and_lands(services, recorders,
     home and lands there (the stand-in's RTL, PX4's stages).
     """
     truth = recorders.record(keys.GROUND_TRUTH, GroundTruth)
+    status = recorders.record(keys.status_key(router.vehicle, "gateway"), ServiceStatus)
     udp = free_port(socket.SOCK_DGRAM)
     gateway = services("gateway", PADLAND_GATEWAY_MAVLINK_CONNECTION=f"udpin:127.0.0.1:{udp}",
                        PADLAND_CLOCK="sim")
@@ -114,5 +115,8 @@ def test_controller_rtl_final_action_returns_home_and_lands(services, recorders,
     heights = [gt.height_agl_m for gt in truth.messages[i_rtl:]]
     assert 5.8 <= max(heights) <= 6.3  # climbed to RTL_RETURN_ALT first
     assert math.hypot(*down.vehicle_position_ned_m[:2]) < 0.3  # landed at home
+    # The gateway hears the disarm through the autopilot's (delayed, estimated) telemetry, after
+    # the truth shows it: its landed phase, then its log.
+    status.wait_for(lambda m: any(s.detail.get("phase") == "landed" for s in m), 30)
     code, out = gateway.stop()
     assert code == 0 and "NAV_RETURN_TO_LAUNCH" in out and "on ground and disarmed" in out

@@ -145,11 +145,12 @@ def test_padland_up_sets_the_camera_of_the_scenario_the_sim_flies(tmp_path, monk
                  "PADLAND_GATEWAY_TILT_COMPENSATION"):
         monkeypatch.delenv(name, raising=False)
     compose = tmp_path / "unused.yml"
-    # The scenarios' cameras, as scenario.py defines them: ideal's stays level, default's is
-    # fixed to the body.
-    level = scenario_camera_env(UpOptions(compose_file=compose))
+    # The scenarios' cameras, as scenario.py defines them: ideal's stays level, default's (the
+    # sim's default) is fixed to the body.
+    level = scenario_camera_env(UpOptions(compose_file=compose, scenario="ideal"))
     assert level["PADLAND_CONTROLLER_TILT_COMPENSATION"] == "false"
-    for opts in (UpOptions(compose_file=compose, scenario="default"),
+    for opts in (UpOptions(compose_file=compose),
+                 UpOptions(compose_file=compose, scenario="default"),
                  UpOptions(compose_file=compose, extra_env={"PADLAND_SIM_SCENARIO": "default"})):
         env = scenario_camera_env(opts)
         assert env["PADLAND_CONTROLLER_TILT_COMPENSATION"] == "true"
