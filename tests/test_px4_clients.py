@@ -149,7 +149,10 @@ def test_ground_station_beside_the_gateway(services) -> None:
     offboard_port, gcs_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     gcs = GroundStation(gcs_port)
     try:
-        services("sim", **sim_env(offboard_port, gcs_port, PADLAND_SIM_LOCKSTEP="false"))
+        # The ideal plant: the land below reaches MPC_LAND_SPEED's 1.4 m/s within the 3 m; the
+        # default vehicle's attitude lag and drag (and its estimate's noise) do not have to.
+        services("sim", **sim_env(offboard_port, gcs_port, PADLAND_SIM_LOCKSTEP="false",
+                                  PADLAND_SIM_SCENARIO="ideal"))
         services("gateway", PADLAND_GATEWAY_MAVLINK_CONNECTION=f"udpin:127.0.0.1:{offboard_port}",
                  PADLAND_GATEWAY_START_ALTITUDE_M="3.0")
         gcs.pump(lambda m: m.get_type() == "HEARTBEAT")

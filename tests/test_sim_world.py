@@ -21,7 +21,7 @@ from schemas import Header
 from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.sim.camera_model import make_intrinsics, pad_corners_px
 from services.sim.dynamics import VehicleState
-from services.sim.px4 import Px4Params
+from services.sim.px4 import LOCKSTEP_NAME, Px4Params
 from services.sim.scenario import (
     SCENARIOS,
     EstimatorConfig,
@@ -54,10 +54,10 @@ def _command(world, cmd: int, *params: float) -> int:
     return replies[0].result
 
 
-def _setpoint(world, stamp_ms: int, vx: float = 0.0, vz: float = 0.0) -> None:
-    msg = GCS.set_position_target_local_ned_encode(stamp_ms, 1, 1, mavlink.MAV_FRAME_BODY_NED,
-                                                   VEL_YAWRATE, 0, 0, 0, vx, 0, vz, 0, 0, 0, 0, 0)
-    world.px4.handle(_rx(msg), world.time_s)
+def _setpoint(world, stamp_ms: int, vx: float = 0.0, vz: float = 0.0, sender=GCS) -> None:
+    msg = sender.set_position_target_local_ned_encode(
+        stamp_ms, 1, 1, mavlink.MAV_FRAME_BODY_NED, VEL_YAWRATE, 0, 0, 0, vx, 0, vz, 0, 0, 0, 0, 0)
+    world.px4.handle(mavlink.MAVLink(None).parse_buffer(msg.pack(sender))[0], world.time_s)
 
 
 def _airborne(name: str = "ideal", overrides: dict | None = None, seed: int = 1, height_m=3.0):
@@ -65,6 +65,8 @@ def _airborne(name: str = "ideal", overrides: dict | None = None, seed: int = 1,
     world = build_world(scenario(name, {"start.offset_ne_m": [0.0, 0.0],
                                         "start.vehicle_yaw_rad": 0.0, **(overrides or {})}),
                         PAD, seed, NO_EKF_WAIT)
+    # padland's gateway asks for lockstep: the sim's control latency applies to its setpoints
+    world.px4.handle(_rx(GCS.named_value_int_encode(0, LOCKSTEP_NAME, 1)), world.time_s)
     assert _command(world, 400, 1.0) == 0
     assert _command(world, 22, *[NAN] * 6, 488.0 + height_m) == 0
     t = 0.0
@@ -105,6 +107,52 @@ def test_a_command_acts_at_its_stamp_plus_the_latency() -> None:
     # Acts at stamp + 0.15 s: the first 10 ms step after it is the first that moves.
     assert moving[0] == pytest.approx(stamp_s + 0.15 + 0.01, abs=1e-6)
     assert all(v == 0.0 for t, v in speeds if t <= stamp_s + 0.15 + 1e-9)
+
+
+def _first_moving_s(world, steps: int = 40) -> float | None:
+    for _ in range(steps):
+        world.advance_to(world.time_s + 0.01)
+        if world.state.velocity_ned_mps[0] > 1e-9:
+            return round(world.time_s, 3)
+    return None
+
+
+def test_another_clients_setpoints_act_on_receipt_despite_the_latency() -> None:
+    """The latency models padland's pipeline (stamped with its frame's sim time); MAVSDK's or a
+    GCS's time_boot_ms is its own clock, and PX4 acts on receipt."""
+    world = _airborne("ideal", {"latency.control_s": 0.15})
+    _offboard(world)
+    _frames(world, 1.0)
+    world.advance_to(world.time_s + 0.2)  # the pipeline's last (hover) setpoint has acted
+    other = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    t0 = round(world.time_s, 3)
+    _setpoint(world, 5_000_000, vx=1.0, sender=other)  # a stamp from another clock
+    assert _first_moving_s(world) == pytest.approx(t0 + 0.01, abs=1e-6)
+
+
+def test_an_older_or_repeated_pipeline_setpoint_does_not_displace_the_newest() -> None:
+    """A: vx 1, then B: stop, then A again (the gateway's repeat racing B): B still acts, at
+    its stamp + the latency; A acts at its own."""
+    world = _airborne("ideal", {"latency.control_s": 0.15})
+    _offboard(world)
+    _frames(world, 1.0)
+    t_a = round(world.time_s, 3)
+    _setpoint(world, round(t_a * 1000), vx=1.0)
+    world.advance_to(world.time_s + 0.05)
+    t_b = round(world.time_s, 3)
+    _setpoint(world, round(t_b * 1000), vx=0.0)
+    _setpoint(world, round(t_a * 1000), vx=1.0)  # older than B: keeps offboard alive only
+    _setpoint(world, round(t_b * 1000), vx=0.0)  # B repeated: the same
+    speeds = []
+    for _ in range(60):
+        world.advance_to(world.time_s + 0.01)
+        speeds.append((round(world.time_s, 3), world.state.velocity_ned_mps[0]))
+    # A acts from t_a + 0.15, B from t_b + 0.15 (hand calculation): moving between, slowing after.
+    assert all(v == 0.0 for t, v in speeds if t <= t_a + 0.15 + 1e-9)
+    v_at_b = max(v for t, v in speeds if t <= t_b + 0.15 + 1e-9)
+    assert v_at_b > 0.05
+    assert speeds[-1][1] < 0.5 * v_at_b  # B stopped it; a displaced B would keep it at 1 m/s
+    assert world.px4.counters["setpoints_repeated"] == 2
 
 
 def test_without_latency_a_command_acts_at_once() -> None:

@@ -61,8 +61,10 @@ Closer to PX4 (issue 7; facts checked on PX4 SIH, ``/work/shared/PX4-SITL.md``, 
   DISTANCE_SENSOR (downward, PITCH_270) streams at its rate. The pipeline latency
   ``control_latency_s``: a setpoint stamped ``time_boot_ms`` (the gateway stamps each with the
   frame it derives from) takes effect no earlier than that stamp + the latency (and no earlier
-  than it arrived; in arrival order). An :class:`sensors.Estimator` makes the position PX4 holds
-  and reports an estimate (drift, noise, latency) instead of the truth.
+  than it arrived; in arrival order). It applies to padland's gateway only (the lockstep peer);
+  another client's setpoints act on receipt, as PX4's do. A repeat of the gateway's newest
+  setpoint, or an older one, then only keeps OFFBOARD alive. An :class:`sensors.Estimator`
+  makes the position PX4 holds and reports an estimate (drift, noise, latency), not the truth.
 * SET_ATTITUDE_TARGET in OFFBOARD: attitude + thrust become an acceleration (tilt * g, thrust
   against MPC_THR_HOVER) and count as the offboard stream, as PX4's attitude offboard does.
 * POSCTL: MANUAL_CONTROL sticks command velocity (centred: hold); manual loss after
@@ -709,15 +711,22 @@ class Px4StandIn:
             return np.array([float(v) if not mask & (first_bit << i) else nan
                              for i, v in enumerate(values)])
 
-        if self.params.control_latency_s > 0:
+        # The sim's control latency models padland's pipeline: it applies to padland's gateway
+        # (the lockstep peer), which stamps each setpoint with its frame's sim time. Another
+        # client's time_boot_ms is its own clock: its setpoints act on receipt, as in PX4.
+        from_pipeline = (msg.get_srcSystem(), msg.get_srcComponent()) == self.lockstep_peer
+        if self.params.control_latency_s > 0 and from_pipeline:
             # Under the sim's control latency, a repeat of the newest setpoint (same stamp and
             # fields: the gateway's stream while no new one came) only keeps offboard alive.
             # Rotated again at reception (as PX4 does) and queued behind the newer commands, it
             # would act in their place, at a time that depends on when the wall-clock repeat
             # arrived: a lockstep run would not repeat (measured: 0.001 deg at touchdown).
+            # One older than the newest (the gateway never sends one) does not supersede it.
             fields = (frame, mask, float(msg.x), float(msg.y), float(msg.z), float(msg.vx),
                       float(msg.vy), float(msg.vz), float(msg.yaw), float(msg.yaw_rate))
-            if self._scheduled == (int(msg.time_boot_ms), fields):
+            if self._scheduled is not None and (
+                    self._scheduled == (int(msg.time_boot_ms), fields)
+                    or int(msg.time_boot_ms) < self._scheduled[0]):
                 self._last_valid_setpoint_s = now_s
                 self.counters["setpoints_valid"] += 1
                 self.counters["setpoints_repeated"] += 1
@@ -738,15 +747,19 @@ class Px4StandIn:
         yaw = float(msg.yaw) if not mask & IGNORE_YAW else nan
         yaw_rate = float(msg.yaw_rate) if not mask & IGNORE_YAW_RATE else nan
         self._schedule_setpoint(_OffboardTarget(vel, pos, yaw, yaw_rate),
-                                int(msg.time_boot_ms), now_s)
+                                int(msg.time_boot_ms) if from_pipeline else None, now_s)
         self._last_valid_setpoint_s = now_s
         self.counters["setpoints_valid"] += 1
 
-    def _schedule_setpoint(self, target: _OffboardTarget, time_boot_ms: int,
+    def _schedule_setpoint(self, target: _OffboardTarget, time_boot_ms: int | None,
                            now_s: float) -> None:
-        """Make ``target`` act at max(stamp + latency, now, the previous one's time)."""
+        """Make ``target`` act at max(stamp + latency, now, the previous one's time).
+
+        ``time_boot_ms`` None (not padland's pipeline): at once. The pipeline's pending ones
+        are still in its modelled latency, not yet sent: they act when due, after it.
+        """
         latency = self.params.control_latency_s
-        if latency <= 0 and not self._pending:
+        if time_boot_ms is None or (latency <= 0 and not self._pending):
             self._offboard = target
             return
         act_s = max(time_boot_ms / 1000.0 + latency, now_s)
