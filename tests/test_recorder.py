@@ -205,9 +205,10 @@ def test_short_soak_samples_every_service_on_a_looped_recording(landing: dict,
     # got every observation it published.
     det, trk = services["detector"], services["tracker"]
     assert det["received"] > 10 and det["cpu_pct_mean"] > 5
-    # The detector receives a frame and the tracker's state for each frame it takes; the
-    # tracker, one observation per frame the detector took.
-    assert trk["received"] >= det["received"] / 2 - 2
+    # The tracker received every observation the detector published (a status or two may
+    # straddle the last sample), one per frame the detector took.
+    assert det["published"] > 10
+    assert trk["received"] >= det["published"] - 2
     # Every replayed input is accepted, across the loops too (one clock tick per instant: a
     # frame and the telemetry of its instant share a stamp).
     assert {name: s["rejected"] for name, s in services.items()} == dict.fromkeys(services, 0)

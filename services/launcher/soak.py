@@ -151,7 +151,8 @@ def soak(compose: Path, recording: Path, minutes: float, out_dir: Path, fps: flo
             **s, "rss_growth": rss_growth(s["rss_mb"]),
             "rss_mb_max": max(s["rss_mb"], default=None),
             "cpu_pct_mean": round(sum(s["cpu_pct"][1:]) / max(1, len(s["cpu_pct"]) - 1), 1),
-            "received": st.received if st else None, "dropped": st.dropped if st else None,
+            "received": st.received if st else None,
+            "published": st.published if st else None, "dropped": st.dropped if st else None,
             "rejected": st.rejected if st else None}
     (out_dir / "soak.json").write_text(json.dumps(report, indent=1) + "\n")
     plot_soak(report, out_dir / "soak.png")

@@ -22,7 +22,16 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from schemas import CameraIntrinsics, Clock, Frame, Header, Observation, Telemetry, keys
+from schemas import (
+    CameraIntrinsics,
+    Clock,
+    Frame,
+    Header,
+    Observation,
+    ServiceStatus,
+    Telemetry,
+    keys,
+)
 from services.recorder.foxglove_msgs import frame_from_image
 from services.recorder.mcap_file import FRAME_TOPIC_SUFFIX, RecordingError, frame_topics, read
 from services.runtime import Bus
@@ -188,6 +197,17 @@ def replay(bus: Bus, items: Iterator[ReplayItem], pace: str = "recorded", speed:
     answers = bus.subscribe(keys.OBSERVATION, Observation, depth=64) if pace == "detector" \
         else None
     bus.announce()
+    if answers is not None:
+        # The detector's answer to the first frame could reach the router before this new
+        # subscription does, and be lost. One of the detector's statuses (every second), which
+        # needs a subscription declared after that one, shows the route is there.
+        statuses = bus.subscribe_key(keys.status_key(bus.vehicle, "detector"), ServiceStatus,
+                                     depth=1)
+        deadline = time.monotonic() + answer_timeout_s
+        while not bus.stop.is_set() and (left := deadline - time.monotonic()) > 0:
+            got = bus.receive(timeout_s=left)
+            if got is not None and got.subscription is statuses:
+                break
     result = ReplayResult()
     wall0, stamp0 = time.monotonic(), None
     last_tick_ns: int | None = None
