@@ -544,7 +544,7 @@ def test_expected_sides_are_the_rendered_pads_side(renderers):
         _, truth = shot(renderers["default"], height_m, yaw_rad, offset)
         _, w_px, h_px, _ = observation_from_corners(truth)
         lo, hi = expected_sides_px(height_m, k.fx_px, k.fy_px, PAD_SIZE_M, (1.0, 1.0))
-        assert lo == hi == pytest.approx(math.sqrt(w_px * h_px), rel=0.005), height_m
+        assert lo == hi == pytest.approx(math.sqrt(w_px * h_px), rel=1e-6), height_m  # exact
 
 
 def with_decoy(image: np.ndarray, truth: np.ndarray, scale: float, at: tuple[float, float]
@@ -584,7 +584,7 @@ def test_the_height_bounds_the_pad_size_searched_and_accepted(pads, renderers, n
         det = backend.detect(image, None, sides)
         assert det.valid, (seen_from_m, det.reason)
         err_px, _ = corner_error(det.corners_px, expected, SYMMETRIC_TURNS["paper"])
-        assert err_px <= 2.0, (seen_from_m, err_px)
+        assert err_px <= CORNER_TOL_PX[name], (seen_from_m, err_px)  # measured 0.79, 0.25
     # From 20 m nothing in view is small enough: no pad, and the reason says why when the search
     # found one outside the band.
     backend.reset()

@@ -9,7 +9,7 @@ import numpy as np
 import zenoh
 
 from schemas import CameraIntrinsics, Frame, Header, Setpoint, SetpointMode, encode, keys
-from services.runtime import Bus, zenoh_config
+from services.runtime import Bus, lockstep_behind, lockstep_instant_ns, zenoh_config
 from tests.conftest import Router, wait_alive
 
 
@@ -105,3 +105,17 @@ def test_congestion_control_setting_reaches_every_publisher(router: Router) -> N
                 Bus(session, settings, f"probe_{name}") as bus:
             pub = bus.publisher(keys.SETPOINT, Setpoint)
             assert pub._pub.congestion_control == expected
+
+
+def test_lockstep_instant_waits_for_the_frames_tick() -> None:
+    """Frame at 8.05 s, jittered +1 ms or -1 ms; the sim's clock still at the frame before
+    (8.00 s), then at its tick (8.05 s). Hand values: the instant is min(stamp, clock)."""
+    ms = 1_000_000
+    assert lockstep_instant_ns(8000 * ms, 8051 * ms) is None  # its tick has not come
+    assert lockstep_instant_ns(8050 * ms, 8051 * ms) == 8050 * ms
+    assert lockstep_instant_ns(8050 * ms, 8049 * ms) == 8049 * ms
+    # the telemetry of 8.00 s is behind the frame; that of 8.05 s is its own
+    assert lockstep_behind(8000 * ms, 8050 * ms, 8051 * ms)
+    assert not lockstep_behind(8050 * ms, 8050 * ms, 8051 * ms)
+    assert lockstep_behind(8050 * ms, 8000 * ms, 8051 * ms)  # tick not come: wait anyway
+    assert lockstep_behind(None, 8050 * ms, 8051 * ms)

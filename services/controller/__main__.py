@@ -24,6 +24,7 @@ from services.runtime import (
     Bus,
     BusSettings,
     Received,
+    lockstep_behind,
     lockstep_instant_ns,
     open_session,
     start_service,
@@ -95,12 +96,11 @@ def run(session: zenoh.Session, bus_settings: BusSettings, settings: ControllerS
                 # frame's tick has come (services.runtime.lockstep_instant_ns).
                 deadline = time.monotonic() + settings.telemetry_wait_s
                 while True:
-                    clock_ns = bus.clock.now_ns()
-                    stamp_ns = queued[0].header.stamp_ns
+                    clock_ns, stamp_ns = bus.clock.now_ns(), queued[0].header.stamp_ns
                     needed_ns = lockstep_instant_ns(clock_ns, stamp_ns)  # None before its tick
-                    waiting = (settings.telemetry_wait_s > 0 and telemetry_heard
-                               and (needed_ns is None or telemetry is None
-                                    or telemetry.header.stamp_ns < needed_ns))
+                    waiting = settings.telemetry_wait_s > 0 and telemetry_heard and lockstep_behind(
+                        None if telemetry is None else telemetry.header.stamp_ns, clock_ns,
+                        stamp_ns)
                     left = deadline - time.monotonic() if waiting else 0.0
                     if (more := bus.receive(timeout_s=max(left, 0.0), until=(
                             lambda s=stamp_ns: lockstep_instant_ns(bus.clock.now_ns(), s)

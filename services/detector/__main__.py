@@ -28,6 +28,7 @@ from services.detector.settings import DetectorSettings
 from services.runtime import (
     Bus,
     BusSettings,
+    lockstep_behind,
     lockstep_instant_ns,
     open_session,
     start_service,
@@ -163,17 +164,17 @@ def _run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSe
                 if (settings.prior_wait_s > 0 and tracker_heard and last_obs_ns is not None
                         and (state is None or state.header.stamp_ns < last_obs_ns)):
                     waits.append((t0 + settings.prior_wait_s, "prior"))
-                # The telemetry of the frame's instant (None until the frame's clock tick).
-                clock_ns = bus.clock.now_ns()
-                needed_ns = lockstep_instant_ns(clock_ns, frame.header.stamp_ns)
-                if (settings.telemetry_wait_s > 0 and telemetry_heard
-                        and (needed_ns is None or telemetry is None
-                             or telemetry.header.stamp_ns < needed_ns)):
+                # The telemetry of the frame's instant, once the frame's clock tick has come.
+                clock_ns, stamp_ns = bus.clock.now_ns(), frame.header.stamp_ns
+                tick_due = lockstep_instant_ns(clock_ns, stamp_ns) is None
+                if settings.telemetry_wait_s > 0 and telemetry_heard and lockstep_behind(
+                        None if telemetry is None else telemetry.header.stamp_ns, clock_ns,
+                        stamp_ns):
                     waits.append((t0 + settings.telemetry_wait_s, "telemetry"))
                 left = min(d for d, _ in waits) - time.monotonic() if waits else 0.0
                 if (more := bus.receive(timeout_s=max(left, 0.0), until=(  # or on the tick
-                        lambda s=frame.header.stamp_ns: lockstep_instant_ns(bus.clock.now_ns(), s)
-                        is not None) if waits and needed_ns is None else None)) is None:
+                        lambda s=stamp_ns: lockstep_instant_ns(bus.clock.now_ns(), s)
+                        is not None) if waits and tick_due else None)) is None:
                     if not waits or bus.stop.is_set():
                         break
                     now = time.monotonic()

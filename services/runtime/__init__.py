@@ -4,7 +4,13 @@ Services never import each other; they share only :mod:`schemas` and this packag
 """
 
 from services.runtime.bus import Bus, Counters, Publisher, Received, Subscription
-from services.runtime.clock import Clock, SimClock, WallClock, lockstep_instant_ns
+from services.runtime.clock import (
+    Clock,
+    SimClock,
+    WallClock,
+    lockstep_behind,
+    lockstep_instant_ns,
+)
 from services.runtime.service import (
     load_settings,
     log_settings,
@@ -18,7 +24,7 @@ from services.runtime.zenoh_config import open_session, zenoh_config
 
 __all__ = [
     "Bus", "BusSettings", "Clock", "Counters", "Publisher", "Received", "ServiceSettings",
-    "SimClock", "Subscription", "WallClock", "load_settings", "lockstep_instant_ns",
-    "log_settings", "parse_args", "open_session", "start_logging", "start_service",
-    "stop_on_signals", "zenoh_config",
+    "SimClock", "Subscription", "WallClock", "load_settings", "lockstep_behind",
+    "lockstep_instant_ns", "log_settings", "parse_args", "open_session", "start_logging",
+    "start_service", "stop_on_signals", "zenoh_config",
 ]

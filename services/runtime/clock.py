@@ -39,6 +39,16 @@ def lockstep_instant_ns(clock_ns: int, stamp_ns: int) -> int | None:
     return min(stamp_ns, clock_ns)
 
 
+def lockstep_behind(newest_ns: int | None, clock_ns: int, stamp_ns: int) -> bool:
+    """Whether a stream has not reached the lockstep instant of a frame stamped ``stamp_ns``.
+
+    ``newest_ns`` is the stream's newest stamp (None: none yet); also true while the frame's
+    tick has not come. A lockstep service waits for it, so that a run repeats.
+    """
+    needed_ns = lockstep_instant_ns(clock_ns, stamp_ns)
+    return needed_ns is None or newest_ns is None or newest_ns < needed_ns
+
+
 class Clock(Protocol):
     """Source of the current time in nanoseconds."""
 
