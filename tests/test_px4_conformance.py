@@ -225,8 +225,11 @@ def test_stand_in_answers_the_script_as_px4_does(services) -> None:
     port = free_port(socket.SOCK_DGRAM)
     client = Client(port)
     try:
+        # The ideal plant, as the script was recorded against: the default scenario's estimate
+        # delays the landed state, so the disarm-on-ground step raced the script (once in 4).
         services("sim", PADLAND_SIM_MAVLINK_CONNECTION=f"udpout:127.0.0.1:{port}",
-                 PADLAND_SIM_GCS_CONNECTION="", PADLAND_SIM_SCENARIO_OVERRIDES=SMALL_CAMERA)
+                 PADLAND_SIM_GCS_CONNECTION="", PADLAND_SIM_SCENARIO_OVERRIDES=SMALL_CAMERA,
+                 PADLAND_SIM_SCENARIO="ideal")
         with ThreadPoolExecutor(max_workers=1) as pool:
             px4_run = pool.submit(px4_record)
             stand_in = script(client)
