@@ -98,6 +98,11 @@ def _replay(args: argparse.Namespace) -> int:
     from services.runtime import Bus, zenoh_config
 
     settings, stop = _bus("replay")
+    if args.pace == "detector":
+        # Each frame is awaited, so a publisher that blocks costs nothing, while a frame dropped
+        # on a full queue (the fresh link's first 0.9 MB frame, now and then) costs the answer
+        # timeout and a gap in the re-run.
+        settings = settings.model_copy(update={"zenoh_congestion_control": "block"})
     log = logging.getLogger("padland.replay")
     source = args.source
     is_mcap = source.endswith(".mcap")

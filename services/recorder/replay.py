@@ -11,6 +11,7 @@ however slow the detector is.
 from __future__ import annotations
 
 import heapq
+import itertools
 import logging
 import threading
 import time
@@ -25,11 +26,13 @@ import zenoh
 from schemas import (
     CameraIntrinsics,
     Clock,
+    DecodeError,
     Frame,
     Header,
     Observation,
     ServiceStatus,
     Telemetry,
+    decode,
     keys,
 )
 from services.recorder.foxglove_msgs import frame_from_image
@@ -197,21 +200,23 @@ def replay(bus: Bus, items: Iterator[ReplayItem], pace: str = "recorded", speed:
     answers = bus.subscribe(keys.OBSERVATION, Observation, depth=64) if pace == "detector" \
         else None
     bus.announce()
-    if answers is not None:
-        # The detector's answer to the first frame could reach the router before this new
-        # subscription does, and be lost. One of the detector's statuses (every second), which
-        # needs a subscription declared after that one, shows the route is there.
-        statuses = bus.subscribe_key(keys.status_key(bus.vehicle, "detector"), ServiceStatus,
-                                     depth=1)
-        deadline = time.monotonic() + answer_timeout_s
-        while not bus.stop.is_set() and (left := deadline - time.monotonic()) > 0:
-            got = bus.receive(timeout_s=left)
-            if got is not None and got.subscription is statuses:
-                break
+    items = iter(items)
+    first = next(items, None)
+    last_tick_ns: int | None = None
+    if answers is not None and first is not None:
+        if ticks is not None:
+            # The first tick goes out before the first frame, and the frame only once the
+            # detector's clock has taken it: ticks and frames travel on different keys and may
+            # be delivered in either order, and a frame seconds ahead of a clock that has not
+            # ticked yet (a replay from --start) is refused as a time jump.
+            if stamps is not None:
+                stamps.ns = first.stamp_ns
+            ticks.put(Clock(header=bus.header(first.stamp_ns)))
+            last_tick_ns = first.stamp_ns
+        _wait_detector_status(bus, last_tick_ns, answer_timeout_s)
     result = ReplayResult()
     wall0, stamp0 = time.monotonic(), None
-    last_tick_ns: int | None = None
-    for item in items:
+    for item in itertools.chain(() if first is None else (first,), items):
         if bus.stop.is_set():
             break
         stamp0 = item.stamp_ns if stamp0 is None else stamp0
@@ -244,6 +249,42 @@ def replay(bus: Bus, items: Iterator[ReplayItem], pace: str = "recorded", speed:
                 log.warning("no observation for the frame at %.3f s within %.0f s",
                             item.stamp_ns / NS_PER_S, answer_timeout_s)
     return result
+
+
+def _wait_detector_status(bus: Bus, clock_ns: int | None, timeout_s: float) -> None:
+    """Wait for a detector status, stamped ``clock_ns`` if given (its sim clock took that tick).
+
+    Its arrival also shows that the route to the observation subscription, declared before
+    this one on the same session, is there: the detector's answer to the first frame could
+    otherwise reach the router before that subscription does, and be lost. A raw subscriber,
+    because the bus would refuse the detector's statuses stamped with its clock before the
+    tick as a time jump from the replay's own time.
+    """
+    seen = threading.Event()
+    key = keys.status_key(bus.vehicle, "detector")
+
+    def on_status(sample: zenoh.Sample) -> None:
+        try:
+            status = decode(key, sample.payload.to_bytes(), ServiceStatus)
+        except DecodeError:
+            return
+        if status.header.vehicle == bus.vehicle and (
+                clock_ns is None or status.header.stamp_ns == clock_ns):
+            seen.set()
+
+    sub = bus.session.declare_subscriber(key, on_status)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not seen.wait(0.05):
+            if bus.stop.is_set():
+                return
+            if time.monotonic() > deadline:
+                log.warning("no detector status%s within %.0f s: going on", "" if clock_ns is None
+                            else f" on the replay's clock ({clock_ns / NS_PER_S:.3f} s)",
+                            timeout_s)
+                return
+    finally:
+        sub.undeclare()
 
 
 def _answered(bus: Bus, stamp_ns: int, timeout_s: float) -> bool:
