@@ -19,6 +19,7 @@ import zenoh  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from schemas import (  # noqa: E402
+    Clock,
     GatewayPhase,
     Header,
     ServiceStatus,
@@ -186,5 +187,30 @@ def test_survives_garbage_on_zenoh_and_udp(
         ap.wait_for(lambda r: [m for _, m in targets(r) if m.time_boot_ms == boot_ms])
         n = len(targets(ap.received))
         ap.wait_for(lambda r: len(targets(r)) >= n + 5)  # still streaming
+    finally:
+        ap.close()
+
+
+def test_on_the_sim_clock_the_mission_waits_for_its_first_tick(
+        services, recorders, router: Router, peer: zenoh.Session, autopilot_port: int) -> None:
+    """A gateway (re)started while PX4 already talks hears PX4 before the sim clock's first
+    tick; until then its clock reads 0, so it neither commands (its timeouts would run from 0
+    and expire at the first tick) nor publishes telemetry stamped 0 (a time jump to the rest)."""
+    telemetry = recorders.record(keys.TELEMETRY, Telemetry)
+    ap = AutopilotPeer(autopilot_port, ack=True)
+    try:
+        services("gateway", PADLAND_CLOCK="sim",
+                 PADLAND_GATEWAY_MAVLINK_CONNECTION=f"udpin:127.0.0.1:{autopilot_port}")
+        # The link is up and the gateway has had 2 s of PX4 (heartbeats, positions) in it.
+        ap.wait_for(lambda r: (s := targets(r)) and s[-1][0] - s[0][0] >= 2.0)
+        assert ap.of_type("COMMAND_LONG") == [] and telemetry.messages == []
+        tick_ns = 7_000_000_000
+        put(peer, router.vehicle, keys.SIM_CLOCK,
+            Clock(header=Header(vehicle=router.vehicle, stamp_ns=tick_ns)))
+        arm = ap.wait_for(lambda r: [m for _, m in r if m.get_type() == "COMMAND_LONG"
+                                     and m.command == 400])[0]
+        assert arm.param1 == 1.0
+        tel = telemetry.wait_for(lambda m: m)[0]
+        assert tel.header.stamp_ns == tick_ns  # the tick's time (the clock has not moved on)
     finally:
         ap.close()

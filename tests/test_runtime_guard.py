@@ -52,7 +52,8 @@ def test_sequence_session_vehicle_and_time_rules() -> None:
 
 def test_sim_clock_moves_forward_by_bounded_steps_and_resyncs() -> None:
     c = ClockGuard(max_step_s=5.0, resync_s=2.0)
-    assert c.check(0, 0.0) is None and c.now_ns == 0
+    assert not c.ticked  # it reads 0, which is no sim time yet
+    assert c.check(0, 0.0) is None and c.now_ns == 0 and c.ticked
     assert c.check(50_000_000, 0.05) is None
     assert c.check(2**62, 0.06) == TIME_JUMP and c.now_ns == 50_000_000  # not frozen
     assert c.check(50_000_000, 0.07) == REPLAY

@@ -151,7 +151,8 @@ class GatewayLoop:
                 # The mission first sees everything that came before this state, so the phase
                 # it carries does not depend on how the reads happened to batch the messages.
                 self._update_mission()
-                publish_telemetry(bus, self.telemetry, view, mission)
+                if getattr(bus.clock, "ticked", True):  # stamped 0 before, a time jump to all
+                    publish_telemetry(bus, self.telemetry, view, mission)
             elif kind == "STATUSTEXT":
                 said = self.texts.add(msg.severity, msg.text, now_s, getattr(msg, "id", 0) or 0,
                                       getattr(msg, "chunk_seq", 0) or 0)
@@ -174,8 +175,16 @@ class GatewayLoop:
                                    commands_retried=self.sender.retried)
 
     def _update_mission(self) -> None:
-        """The mission observes the autopilot view, steps, and its due commands are sent."""
+        """The mission observes the autopilot view, steps, and its due commands are sent.
+
+        Not before the sim clock's first tick: the mission's timeouts run on that clock, which
+        reads 0 until then. A gateway restarted in flight hears PX4 at once and the clock a
+        moment later: its DO_SET_MODE sent at 0 s would have been 10 s late at the first tick
+        (10 s), and the mission failed (measured, real time).
+        """
         bus, view, mission = self.bus, self.view, self.mission
+        if not getattr(bus.clock, "ticked", True):
+            return
         if view.reboots != self.reboots:
             self.reboots = view.reboots
             self.lockstep_asks, self.lockstep_logged, self.next_ask_s = 0, False, 0.0

@@ -68,6 +68,8 @@ class WallClock:
         """Wall time [ns since the epoch]."""
         return time.time_ns()
 
+    ticked = True  # the wall clock always reads the time
+
     def close(self) -> None:
         """Nothing to release."""
 
@@ -115,6 +117,11 @@ class SimClock:
     def now_ns(self) -> int:
         """Sim time [ns since sim start], 0 before the first tick."""
         return self._clock.now_ns
+
+    @property
+    def ticked(self) -> bool:
+        """Whether a tick has been accepted: before it, the time reads 0, not the sim's."""
+        return self._clock.ticked
 
     def close(self) -> None:
         """Undeclare the clock subscriber."""

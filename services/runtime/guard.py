@@ -120,6 +120,11 @@ class ClockGuard:
         self.now_ns = 0
         self._last_accept_s: float | None = None
 
+    @property
+    def ticked(self) -> bool:
+        """Whether a tick has been accepted."""
+        return self._last_accept_s is not None
+
     def check(self, stamp_ns: int, monotonic_s: float) -> str | None:
         """The reason to reject this tick, or None (then it is the new time)."""
         fresh = (self._last_accept_s is None
