@@ -404,6 +404,42 @@ def test_a_pad_lost_overfilling_the_view_is_searched_once_then_every_nth_frame(p
                    for _ in range(params.lost_search_after))
 
 
+def low_contrast_pad(size_px: int = 800) -> np.ndarray:
+    """A grey pad with a slightly lighter ring and cross, hardly darker than the grass."""
+    pad = np.full((size_px, size_px, 3), (105, 115, 110), np.uint8)
+    c, light, w = size_px // 2, (140, 150, 145), size_px // 27
+    cv2.circle(pad, (c, c), size_px // 3, light, w)
+    cv2.line(pad, (c, size_px // 7), (c, size_px - size_px // 7), light, w)
+    cv2.line(pad, (size_px // 7, c), (size_px - size_px // 7, c), light, w)
+    return pad
+
+
+def test_a_track_follows_a_low_contrast_pad_larger_than_the_view():
+    """Touchdown on a pad with little structure that overfills the frame: ECC aligns the template
+    pixels the start puts inside the image. On the whole template it failed from 3 px off the
+    true pose at 4 of these 5 poses (measured; "did not converge" or correlation 0.11-0.45);
+    this way the largest corner error was 4.4 px (truth: the renderer's corners)."""
+    pad = low_contrast_pad()
+    r = Renderer(pad, PAD_SIZE_M, ground_seed=7)
+    direct = make_backend("direct", pad)
+    size = direct.template_size_px
+    points = np.array([[-0.5, -0.5], [size[0] - 0.5, -0.5], [size[0] - 0.5, size[1] - 0.5],
+                       [-0.5, size[1] - 0.5]])
+    for height_m, north_m, east_m in [(0.45, 0.05, 0.1), (0.4, 0.0, 0.15), (0.35, 0.05, 0.0),
+                                      (0.3, 0.0, 0.1), (0.5, 0.2, 0.3)]:
+        vehicle = np.array([north_m, east_m, -height_m])
+        image = r.render(vehicle, 0.4, np.zeros(3), 0.3).copy()
+        truth = pad_corners_px(vehicle, 0.4, np.zeros(3), 0.3, PAD_SIZE_M, r.mounting,
+                               r.intrinsics)
+        assert not np.all((truth >= 0) & (truth < [r.width_px, r.height_px]))  # partly outside
+        true_h, _ = cv2.findHomography(points, truth)
+        start = np.array([[1.0, 0.0, 3.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]]) @ true_h
+        det = direct.refine(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), start, "direct",
+                            BackendParams().direct_min_correlation)
+        assert det.valid, (height_m, det.reason)
+        assert corner_error(det.corners_px, truth, (0,))[0] < 5.0, height_m
+
+
 def gated(background: BackgroundAcquisition) -> threading.Event:
     """Hold every acquisition of ``background`` (the real one) until the event is set."""
     release = threading.Event()

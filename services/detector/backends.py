@@ -345,6 +345,7 @@ class EccAligner:
 
     MIN_LEVEL_PX = 12  # [px] coarsest pyramid level's pad side
     GAUSS = 5
+    EDGE_MARGIN_PX = 3  # [px of each level's image] kept between the pad's support and the edge
 
     def __init__(self, template_gray: np.ndarray, params: BackendParams) -> None:
         self.params = params
@@ -361,12 +362,17 @@ class EccAligner:
         # level px -> full template px, per level (halvings are exact only for even sides)
         self._to_template = [
             _mapping(lvl.shape[1] / w, lvl.shape[0] / h) for lvl in self.levels]
+        self._masks: dict[tuple[int, ...], np.ndarray] = {}
         self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
                           params.direct_max_iterations, params.direct_eps)
 
     def refine(self, gray: np.ndarray, H0: np.ndarray,  # noqa: N803 (paper's H)
+               partial_support: bool = False,
                ) -> tuple[np.ndarray | None, float, str, SearchRegion | None]:
         """Align the template to ``gray`` starting from ``H0`` (template -> image).
+
+        With ``partial_support``, a pad that ``H0`` puts partly outside the image is aligned on
+        the template pixels it puts inside (see the loop below); else on the whole template.
 
         Returns:
             (H or None, ECC correlation (0 if it failed), reason when it failed, region used).
@@ -397,15 +403,32 @@ class EccAligner:
         for _ in range(n_coarse):
             H = _HALF_INV @ H @ _HALF  # noqa: N806
         rho = 0.0
+        m = self.EDGE_MARGIN_PX
+        partial = partial_support and bool(np.any(corners < m) or np.any(corners[:, 0] > iw - 1 - m)
+                       or np.any(corners[:, 1] > ih - 1 - m))
         for c in range(n_coarse, -1, -1):
             img = images[c]
             if min(img.shape) < 8:
                 return None, 0.0, "region too small", region
             warp = (H / H[2, 2]).astype(np.float32)
+            level = self.levels[top + c]
             try:
-                rho, warp = cv2.findTransformECC(self.levels[top + c], img, warp,
-                                                 cv2.MOTION_HOMOGRAPHY, self._criteria, None,
-                                                 self.GAUSS)
+                if partial:
+                    # Part of the pad lies outside the image: ECC compares only the template's
+                    # pixels that the start puts inside it (EDGE_MARGIN_PX in), a fixed support.
+                    # Measured: a pad larger than the frame (500 px) failed to converge from 3 px
+                    # off its true pose, and aligned within 2.2 px (correlation 0.997) this way.
+                    inside = cv2.warpPerspective(self._inner_mask(img.shape), warp,
+                                                 (level.shape[1], level.shape[0]),
+                                                 flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
+                    if cv2.countNonZero(inside) < MIN_VISIBLE_FRACTION * inside.size:
+                        return None, 0.0, "too little of the pad in the image", region
+                    rho, warp = cv2.findTransformECCWithMask(
+                        level, img, inside, None, warp, cv2.MOTION_HOMOGRAPHY, self._criteria,
+                        self.GAUSS)
+                else:
+                    rho, warp = cv2.findTransformECC(level, img, warp, cv2.MOTION_HOMOGRAPHY,
+                                                     self._criteria, None, self.GAUSS)
             except cv2.error:
                 return None, 0.0, "ECC did not converge", region
             H = warp.astype(np.float64)  # noqa: N806
@@ -413,6 +436,16 @@ class EccAligner:
                 H = _HALF @ H @ _HALF_INV  # noqa: N806
         H_img = region.to_image() @ H @ np.linalg.inv(self._to_template[top])  # noqa: N806
         return H_img, float(rho), "", region
+
+    def _inner_mask(self, shape: tuple[int, ...]) -> np.ndarray:
+        """255 on an image of ``shape`` but for its outer EDGE_MARGIN_PX (one per shape)."""
+        mask = self._masks.get(shape)
+        if mask is None:
+            mask = np.zeros(shape[:2], np.uint8)
+            m = self.EDGE_MARGIN_PX
+            mask[m:-m, m:-m] = 255
+            self._masks[shape] = mask
+        return mask
 
 
 MIN_VISIBLE_FRACTION = 0.3  # ECC results need this much of the pad inside the image
@@ -650,7 +683,9 @@ class DirectBackend:
         fits texture too), the ECC correlation plus the polar NCC at the result reaches
         ``global_min_score``.
         """
-        H, rho, why, region = self.aligner.refine(gray, H0)  # noqa: N806
+        # A track may follow the pad out of the frame; an acquisition needs it mostly inside
+        # (the partial support fits pad-free noise better: calibration scores rose 0.04).
+        H, rho, why, region = self.aligner.refine(gray, H0, partial_support=not acquiring)  # noqa: N806
         if H is None:
             return Detection(False, why, backend=name, search_region_px=_region_tuple(region))
         if rho < min_correlation:
