@@ -24,6 +24,7 @@ from services.detector.backends import (
 from services.detector.background import BackgroundAcquisition
 from services.detector.detector import Detection, DetectorParams
 from services.detector.geometry import PlausibilityLimits
+from services.detector.lens import Lenses, detect_frame
 from services.detector.settings import DetectorSettings
 from services.runtime import (
     Bus,
@@ -135,6 +136,7 @@ def _run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSe
         telemetry: Telemetry | None = None
         name = f"{backend.name}/{settings.method}" if backend.name == "feature" else backend.name
         last_obs_ns: int | None = None  # stamp of the newest observation published
+        lenses = Lenses()
         # False after a wait for the tracker (the gateway's telemetry) timed out, until heard
         tracker_heard = telemetry_heard = True
 
@@ -198,8 +200,9 @@ def _run(session: zenoh.Session, bus_settings: BusSettings, settings: DetectorSe
                     take(more)
             if bus.stop.is_set():
                 break
-            det = backend.detect(frame.image(), prior_for(state, frame, settings.prior_max_age_s),
-                                 sides_for(telemetry, frame, settings))
+            det = detect_frame(backend, lenses, frame.image(), frame.intrinsics,
+                               prior_for(state, frame, settings.prior_max_age_s),
+                               sides_for(telemetry, frame, settings))
             observations.put(observation(bus, frame, det, name))
             last_obs_ns = frame.header.stamp_ns
             bus.counters.count("valid", int(det.valid))

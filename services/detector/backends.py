@@ -345,7 +345,7 @@ class EccAligner:
 
     MIN_LEVEL_PX = 12  # [px] coarsest pyramid level's pad side
     GAUSS = 5
-    EDGE_MARGIN_PX = 3  # [px of each level's image] kept between the pad's support and the edge
+    EDGE_MARGIN_PX = 3  # [px of the finest level's image] between the pad's support and the edge
 
     def __init__(self, template_gray: np.ndarray, params: BackendParams) -> None:
         self.params = params
@@ -362,7 +362,7 @@ class EccAligner:
         # level px -> full template px, per level (halvings are exact only for even sides)
         self._to_template = [
             _mapping(lvl.shape[1] / w, lvl.shape[0] / h) for lvl in self.levels]
-        self._masks: dict[tuple[int, ...], np.ndarray] = {}
+        self._masks: dict[tuple[int, int, int], np.ndarray] = {}
         self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
                           params.direct_max_iterations, params.direct_eps)
 
@@ -418,11 +418,11 @@ class EccAligner:
                     # pixels that the start puts inside it (EDGE_MARGIN_PX in), a fixed support.
                     # Measured: a pad larger than the frame (500 px) failed to converge from 3 px
                     # off its true pose, and aligned within 2.2 px (correlation 0.997) this way.
-                    inside = cv2.warpPerspective(self._inner_mask(img.shape), warp,
+                    inside = cv2.warpPerspective(self._inner_mask(img.shape, c), warp,
                                                  (level.shape[1], level.shape[0]),
                                                  flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
-                    if cv2.countNonZero(inside) < MIN_VISIBLE_FRACTION * inside.size:
-                        return None, 0.0, "too little of the pad in the image", region
+                    if cv2.countNonZero(inside) < 16:  # the result's visible fraction is checked
+                        return None, 0.0, "the pad is not in the image", region
                     rho, warp = cv2.findTransformECCWithMask(
                         level, img, inside, None, warp, cv2.MOTION_HOMOGRAPHY, self._criteria,
                         self.GAUSS)
@@ -437,14 +437,18 @@ class EccAligner:
         H_img = region.to_image() @ H @ np.linalg.inv(self._to_template[top])  # noqa: N806
         return H_img, float(rho), "", region
 
-    def _inner_mask(self, shape: tuple[int, ...]) -> np.ndarray:
-        """255 on an image of ``shape`` but for its outer EDGE_MARGIN_PX (one per shape)."""
-        mask = self._masks.get(shape)
+    def _inner_mask(self, shape: tuple[int, ...], halvings: int) -> np.ndarray:
+        """255 on an image of ``shape`` but for a rim: EDGE_MARGIN_PX at the finest level.
+
+        At least 1 px at this one, ``halvings`` times halved; one mask per shape and level.
+        """
+        key = (*shape[:2], halvings)
+        mask = self._masks.get(key)
         if mask is None:
             mask = np.zeros(shape[:2], np.uint8)
-            m = self.EDGE_MARGIN_PX
+            m = max(1, math.ceil(self.EDGE_MARGIN_PX / 2 ** halvings))
             mask[m:-m, m:-m] = 255
-            self._masks[shape] = mask
+            self._masks[key] = mask
         return mask
 
 

@@ -42,6 +42,7 @@ from services.controller.settings import ControllerSettings, camera_kwargs
 from services.detector.__main__ import observation, prior_for, sides_for
 from services.detector.__main__ import params_from as detector_params_from
 from services.detector.backends import make_backend
+from services.detector.lens import Lenses, detect_frame
 from services.detector.settings import DetectorSettings
 from services.eval.metrics import StepRecord, TrialOutcome, trial_outcome
 from services.gateway.__main__ import GatewayLoop
@@ -241,6 +242,7 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     bus = LocalBus(sim_time)
     detector_settings = DetectorSettings(backend=spec.detector, method=spec.method)
     detector = make_backend(detector_settings.backend, pad, detector_params_from(detector_settings))
+    lenses = Lenses()
     detector_name = (f"{detector.name}/{detector_settings.method}" if detector.name == "feature"
                      else detector.name)  # as the detector shell names it
     track = PadTrack(tracker_params_from(TrackerSettings()))
@@ -294,7 +296,7 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         cmd = state = None
         if shot.image is not None:
             frame = Frame.from_image(bus.header(shot.stamp_ns), shot.image, intrinsics)
-            det = detector.detect(frame.image(), prior_for(
+            det = detect_frame(detector, lenses, frame.image(), frame.intrinsics, prior_for(
                 state_seen_by_detector, frame, detector_settings.prior_max_age_s),
                 sides_for(telemetry, frame, detector_settings))
             obs = observation(bus, frame, det, detector_name)
