@@ -22,7 +22,10 @@ Settings (env ``PADLAND_DETECTOR_``, YAML section ``detector``; defaults in :mod
     direct_min_correlation 0.8, global_min_correlation 0.8; fiducial_dictionary
     DICT_APRILTAG_36h11, fiducial_ids () (= every marker in the template); prior_max_age_s 0.5.
 
+A frame whose intrinsics carry lens distortion is detected on its undistorted (pinhole) image
+and answered in the frame's own pixels (:mod:`.lens`).
+
 Core: :mod:`.features` (matching), :mod:`.geometry` (eq. 2 and the observation Z),
 :mod:`.detector` (:class:`~.detector.PadDetector`), :mod:`.backends` (the backends,
-:func:`~.backends.make_backend`).
+:func:`~.backends.make_backend`), :mod:`.lens` (the frame's lens).
 """
