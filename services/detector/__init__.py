@@ -6,6 +6,8 @@ Reads:
     ``padland/<vehicle>/tracker/state`` (:class:`schemas.TrackState`), newest only: when
     tracking and at most ``prior_max_age_s`` from the frame, moved to the frame's stamp at its
     rates, it is the backend's prior (where to look).
+    ``padland/<vehicle>/gateway/telemetry`` (:class:`schemas.Telemetry`), newest only: when
+    fresh, its height bounds the pad's apparent size (``pad_size_m``, ``side_band``).
 Writes:
     ``padland/<vehicle>/detector/observation`` (:class:`schemas.Observation`), one for every
     frame it processes, valid or not, with the frame's ``stamp_ns`` and ``source_wall_ns``.
