@@ -19,12 +19,14 @@ import pytest
 
 from schemas import Observation, TrackState, keys
 from services.recorder.mcap_file import channel_counts, read
+from services.sim.scenario import scenario
 from tests.conftest import REPO, Router
 
 WALL_LIMIT_S = 1100  # [s] only to end a hung run: a loaded 2-core machine takes minutes
 pytestmark = pytest.mark.timeout(1200)  # the module's landing runs in the first test's time
 RESYNC_S = 2.0  # [s] services.runtime.clock's default resync_s (PADLAND sim clock guard)
 V = "uav1"  # the vehicle padland up flies (compose default)
+DEFAULT_CAMERA = scenario("default").camera  # the camera padland up flies by default
 
 
 def _topic(stream: tuple[str, str], vehicle: str = V) -> str:
@@ -94,6 +96,12 @@ def test_recording_reads_back_with_schemas_images_and_annotations(landing: dict)
                        "/tf": "foxglove.FrameTransform"}
     assert frame is not None and (frame.width, frame.height, frame.encoding) == (640, 480, "bgr8")
     assert len(frame.data) == 640 * 480 * 3
+    # The calibration carries the frame's lens (padland up flies the default scenario's).
+    lens = DEFAULT_CAMERA.distortion
+    calibration = next(rec.message for rec in read(path, [_topic(keys.FRAME) + "/calibration"]))
+    assert calibration.distortion_model == "plumb_bob"
+    assert list(calibration.D) == pytest.approx(list(lens) + [0.0] * (5 - len(lens)))
+    assert any(lens)
     # The drawn quad is the detector's: same corners, for every valid observation.
     valid = {s: o for s, o in observations.items() if o.valid}
     assert len(valid) > 100 and set(quads) == set(valid)
@@ -176,7 +184,9 @@ def test_replay_reruns_detector_and_tracker_with_the_same_observations(
     # The folder's frames start a new timeline at 0 s: the services' sim clock takes it only
     # after its resync interval without ticks (a clock that jumps back is refused before).
     time.sleep(RESYNC_S + 0.5)
-    proc = _replay(router, str(folder), "--pace", "detector")
+    # The frames' lens, as a real camera's calibration is given (= : it starts with a minus).
+    proc = _replay(router, str(folder), "--pace", "detector",
+                   "--distortion=" + ",".join(str(v) for v in DEFAULT_CAMERA.distortion))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     again = observations.wait_count(start + 3)[start:]
     for obs, before in zip(again, picked, strict=True):

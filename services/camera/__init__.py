@@ -13,6 +13,8 @@ Settings (env ``PADLAND_CAMERA_``, YAML section ``camera``), defaults in :mod:`.
         delivers, 10 Hz for a folder).
     loop: restart a file or folder at its end (default False: the service exits 0 at the end).
     hfov_rad / fx_px, fy_px, cx_px, cy_px: intrinsics (explicit values win over the FOV).
+    distortion: the lens's OpenCV coefficients from its calibration, () = none (the detector
+    works on the undistorted image; env e.g. ``PADLAND_CAMERA_DISTORTION='[-0.03,0,0,0,0]'``).
     encoding: ``bgr8`` (default) or ``mono8``.
 
 A source that cannot be opened is an error: the service logs why and exits with status 1.

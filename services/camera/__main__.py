@@ -24,11 +24,16 @@ EXIT_SOURCE_ERROR = 1
 
 
 def intrinsics_for(settings: CameraSettings, width_px: int, height_px: int) -> CameraIntrinsics:
-    """Explicit intrinsics if configured, else an ideal camera with the configured FOV."""
+    """Explicit intrinsics if configured, else an ideal camera of the configured FOV.
+
+    Either way with the configured lens distortion.
+    """
     if settings.fx_px is not None:
-        return CameraIntrinsics(fx_px=settings.fx_px, fy_px=settings.fy_px,  # type: ignore[arg-type]
-                                cx_px=settings.cx_px, cy_px=settings.cy_px)  # type: ignore[arg-type]
-    return CameraIntrinsics.from_hfov(width_px, height_px, settings.hfov_rad)
+        k = CameraIntrinsics(fx_px=settings.fx_px, fy_px=settings.fy_px,  # type: ignore[arg-type]
+                             cx_px=settings.cx_px, cy_px=settings.cy_px)  # type: ignore[arg-type]
+    else:
+        k = CameraIntrinsics.from_hfov(width_px, height_px, settings.hfov_rad)
+    return k.model_copy(update={"distortion": tuple(settings.distortion)})
 
 
 def run(session: zenoh.Session, bus_settings: BusSettings, settings: CameraSettings,

@@ -27,6 +27,9 @@ class CameraSettings(ServiceSettings):
     fy_px: float | None = Field(default=None, gt=0.0)
     cx_px: float | None = None
     cy_px: float | None = None
+    # The lens's OpenCV coefficients (k1, k2, p1, p2[, k3[, k4, k5, k6]]) from its calibration,
+    # carried in every frame: the detector then works on the undistorted image. () = none.
+    distortion: tuple[float, ...] = Field(default=(), max_length=8)
     max_read_failures: int = Field(default=10, ge=1)
 
     @model_validator(mode="after")

@@ -34,6 +34,18 @@ class ReplayTime:
         """Nothing to release."""
 
 
+def _coefficients(text: str) -> tuple[float, ...]:
+    """``K1,K2,P1,P2[,K3[,K4,K5,K6]]`` -> a tuple (argparse type)."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not numbers: {text!r}") from None
+    if len(values) not in (4, 5, 8):
+        raise argparse.ArgumentTypeError(f"4, 5 or 8 coefficients (OpenCV order), got "
+                                         f"{len(values)}")
+    return values
+
+
 def _fail(command: str, message: object) -> int:
     print(f"padland {command}: {message}", file=sys.stderr)
     return EXIT_BAD_INPUT
@@ -112,7 +124,8 @@ def _replay(args: argparse.Namespace) -> int:
         if is_mcap:
             return mcap_items(Path(source), settings.vehicle, args.telemetry, args.start,
                               args.duration)
-        return image_items(source, settings.vehicle, args.rate_hz, args.hfov_rad)
+        return image_items(source, settings.vehicle, args.rate_hz, args.hfov_rad,
+                           args.distortion)
 
     try:
         items = looped(make, LOOP_GAP_NS) if args.loop else make()
@@ -187,6 +200,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="frame rate of a video/folder (default: the file's, 10 for a folder)")
     p.add_argument("--hfov-rad", type=float, default=2.0,
                    help="horizontal field of view of a video/folder's camera (default 2.0)")
+    p.add_argument("--distortion", type=_coefficients, default=(), metavar="K1,K2,P1,P2[,K3]",
+                   help="lens distortion of a video/folder's camera, OpenCV's coefficients "
+                        "(default none)")
     p.add_argument("--wait-detector", type=float, default=60.0, metavar="S",
                    help="pace=detector: wait this long for a detector (default 60)")
     p.set_defaults(func=_replay)

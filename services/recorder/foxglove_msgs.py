@@ -69,12 +69,20 @@ def image_message(frame: Frame, image_format: str = "raw") -> Any:
 
 
 def calibration_message(frame: Frame) -> fm.CameraCalibration:
-    """The frame's pinhole intrinsics as ``foxglove.CameraCalibration`` (no distortion)."""
+    """The frame's intrinsics as ``foxglove.CameraCalibration``, its lens distortion in ``D``.
+
+    OpenCV's order is ROS's: ``plumb_bob`` (k1, k2, p1, p2, k3) for up to 5 coefficients,
+    ``rational_polynomial`` for 8. (Recorded as zeros until 2026-12-21: a replay then had no
+    lens, and the detector's answers differed from the recorded ones.)
+    """
     k = frame.intrinsics
+    dist = [float(v) for v in k.distortion]
+    model = "rational_polynomial" if len(dist) > 5 else "plumb_bob"
+    dist += [0.0] * ((8 if len(dist) > 5 else 5) - len(dist))
     return fm.CameraCalibration(
         timestamp=timestamp(frame.header.stamp_ns), frame_id=CAMERA_FRAME,
-        width=frame.width_px, height=frame.height_px, distortion_model="plumb_bob",
-        D=[0.0] * 5, K=[k.fx_px, 0.0, k.cx_px, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 1.0],
+        width=frame.width_px, height=frame.height_px, distortion_model=model,
+        D=dist, K=[k.fx_px, 0.0, k.cx_px, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 1.0],
         R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         P=[k.fx_px, 0.0, k.cx_px, 0.0, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0])
 

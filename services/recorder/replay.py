@@ -55,7 +55,9 @@ class ReplayItem:
 
 def _intrinsics(calibration: object) -> CameraIntrinsics:
     k = list(calibration.K)  # type: ignore[attr-defined]
-    return CameraIntrinsics(fx_px=k[0], fy_px=k[4], cx_px=k[2], cy_px=k[5])
+    dist = tuple(float(v) for v in calibration.D)  # type: ignore[attr-defined]
+    return CameraIntrinsics(fx_px=k[0], fy_px=k[4], cx_px=k[2], cy_px=k[5],
+                            distortion=dist if any(dist) else ())
 
 
 def mcap_items(path: Path, vehicle: str, telemetry: bool, start_s: float = 0.0,
@@ -126,9 +128,11 @@ def mcap_items(path: Path, vehicle: str, telemetry: bool, start_s: float = 0.0,
         yield heapq.heappop(pending)[2]
 
 
-def image_items(spec: str, vehicle: str, rate_hz: float | None, hfov_rad: float
-                ) -> Iterator[ReplayItem]:
+def image_items(spec: str, vehicle: str, rate_hz: float | None, hfov_rad: float,
+                distortion: tuple[float, ...] = ()) -> Iterator[ReplayItem]:
     """Frames of a video file or an image folder, stamped at the source's (or given) rate.
+
+    The camera: ideal, of ``hfov_rad``, with the lens ``distortion`` (OpenCV's coefficients).
 
     Raises:
         services.camera.sources.SourceError: if the source cannot be opened or read.
@@ -142,8 +146,9 @@ def image_items(spec: str, vehicle: str, rate_hz: float | None, hfov_rad: float
         for i, image in enumerate(source.frames()):
             image = np.ascontiguousarray(image)
             if intrinsics is None:
-                intrinsics = CameraIntrinsics.from_hfov(image.shape[1], image.shape[0],
-                                                        hfov_rad)
+                intrinsics = CameraIntrinsics.from_hfov(
+                    image.shape[1], image.shape[0], hfov_rad).model_copy(
+                    update={"distortion": tuple(distortion)})
             stamp = i * period_ns
             yield ReplayItem(stamp, Frame.from_image(Header(vehicle=vehicle, stamp_ns=stamp),
                                                      image, intrinsics))
