@@ -45,15 +45,17 @@ class Lens:
         self._k = np.array([[k.fx_px, 0.0, k.cx_px], [0.0, k.fy_px, k.cy_px], [0.0, 0.0, 1.0]])
         self._dist = np.asarray(k.distortion, np.float64)
         # The pinhole camera's focal length is scaled so that the middles of the frame's edges
-        # map onto the pinhole image's edges along one axis and beyond them along the other:
-        # no pixel of it lies outside the frame (black there made ECC fail on a black-and-white
-        # pad), and it sees the frame's whole height (the 480 px side a pad overfills first).
+        # map onto the pinhole image's edges along one axis and beyond them along the other.
+        # For a barrel lens (the sim's; checked in tests/test_detector_lens.py) no pixel of it
+        # then lies outside the frame (black there made ECC fail on a black-and-white pad), and
+        # it sees the frame's whole height (the 480 px side a pad overfills first).
         # With the frame's own focal length, a barrel lens's pinhole image is a crop: the pad
         # left it, and was lost, before the controller's overfill landing could act (measured:
         # 3 retries in every default landing).
         mids = np.array([[0.0, k.cy_px], [width_px - 1.0, k.cy_px], [k.cx_px, 0.0],
                          [k.cx_px, height_px - 1.0]])
-        rays = cv2.undistortPoints(mids.reshape(-1, 1, 2), self._k, self._dist).reshape(-1, 2)
+        rays = cv2.undistortPoints(mids.reshape(-1, 1, 2), self._k, self._dist,
+                                   criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
         reach = np.array([k.cx_px, width_px - 1.0 - k.cx_px, k.cy_px, height_px - 1.0 - k.cy_px])
         focal = np.array([k.fx_px, k.fx_px, k.fy_px, k.fy_px])
         along = np.abs(np.concatenate([rays[:2, 0], rays[2:, 1]]))

@@ -151,7 +151,7 @@ class GatewayLoop:
                 # The mission first sees everything that came before this state, so the phase
                 # it carries does not depend on how the reads happened to batch the messages.
                 self._update_mission()
-                if getattr(bus.clock, "ticked", True):  # stamped 0 before, a time jump to all
+                if bus.clock.ticked:  # stamped 0 before, a time jump to all
                     publish_telemetry(bus, self.telemetry, view, mission)
             elif kind == "STATUSTEXT":
                 said = self.texts.add(msg.severity, msg.text, now_s, getattr(msg, "id", 0) or 0,
@@ -183,7 +183,7 @@ class GatewayLoop:
         (10 s), and the mission failed (measured, real time).
         """
         bus, view, mission = self.bus, self.view, self.mission
-        if not getattr(bus.clock, "ticked", True):
+        if not bus.clock.ticked:
             return
         if view.reboots != self.reboots:
             self.reboots = view.reboots

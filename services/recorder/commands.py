@@ -23,6 +23,8 @@ LOOP_GAP_NS = 50_000_000  # [ns] between the last frame of a pass and the first 
 class ReplayTime:
     """The replay's own time: the stamp of the item it publishes now, in a bus clock's shape."""
 
+    ticked = True  # the clock source: its time is the time
+
     def __init__(self) -> None:
         self.ns = 0
 

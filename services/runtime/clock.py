@@ -50,7 +50,12 @@ def lockstep_behind(newest_ns: int | None, clock_ns: int, stamp_ns: int) -> bool
 
 
 class Clock(Protocol):
-    """Source of the current time in nanoseconds."""
+    """Source of the current time in nanoseconds.
+
+    ``ticked``: whether it reads a time at all (a sim clock reads 0 until its first tick).
+    """
+
+    ticked: bool
 
     def now_ns(self) -> int:
         """The current time [ns]."""

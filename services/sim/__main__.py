@@ -37,6 +37,8 @@ log = logging.getLogger("padland.sim")
 class SimTime:
     """The sim's own clock (it is the clock source), in the shape of a bus clock."""
 
+    ticked = True  # the clock source: its time is the time
+
     def __init__(self) -> None:
         self.ns = 0
 

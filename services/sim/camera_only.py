@@ -30,6 +30,8 @@ POLL_S = 0.05  # [s] wall: longest wait for PX4's state before re-checking stop
 class PX4Time:
     """The sim clock in camera-only mode: PX4's clock, as the newest true state said."""
 
+    ticked = True  # the clock source: its time is the time
+
     def __init__(self) -> None:
         self.ns = 0
 
