@@ -642,3 +642,57 @@ def test_a_detection_outside_the_height_band_is_invalid(pads, renderers, name):
     det = backend.detect(image, prior, wrong)
     assert not det.valid and "the height allows" in det.reason, det.reason
     assert det.centroid_px is None and det.homography is None
+
+
+def page_pad(side_px: int = 600) -> np.ndarray:
+    """A screenshot-like pad: a white page, a thin dark window frame, small text lines.
+
+    Its outline against the ground is its one strong feature: at 40-140 px the text is a blur
+    and the window frame nearly vanishes (the kind of pad a new user tries first).
+    """
+    img = np.full((side_px, side_px, 3), (250, 244, 228), np.uint8)
+    m = side_px // 30
+    cv2.rectangle(img, (m, 2 * m), (side_px - m, side_px - 2 * m), (255, 255, 255), -1)
+    cv2.rectangle(img, (m, 2 * m), (side_px - m, side_px - 2 * m), (60, 60, 60), 1)
+    for i, y in enumerate(range(4 * m, side_px - 3 * m, side_px // 40)):
+        cv2.putText(img, f"mov rax, [rsp+{8 * i}]", (2 * m, y), cv2.FONT_HERSHEY_PLAIN,
+                    side_px / 900, (150, 60, 20), 1, cv2.LINE_AA)
+    return img
+
+
+@pytest.mark.parametrize("name", ["direct", "global", "auto"])
+def test_ecc_aligns_the_outline_of_a_pad_with_only_faint_texture(name):
+    """The ground ring (``direct_context_frac``) puts the page's outline into ECC's template.
+
+    Truth from the renderer. Measured with the ring: 0.31-0.48 px at 1.5-5 m for every backend;
+    without it direct ended 14-47 px off (it fits the inner window) and global made up a quad
+    20 px off at 3.5 m. The page's quarter turn is not asserted: its faint text does not
+    resolve it at 59 px (global found it turned by one quarter there).
+    """
+    pad = page_pad()
+    renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
+    for params, tol_px in ((BackendParams(), 0.8), (BackendParams(direct_context_frac=0.0), None)):
+        backend = make_backend(name, pad, params)
+        errors = []
+        for height_m, yaw_rad in [(1.5, 0.3), (3.5, 2.2), (5.0, 4.4)]:
+            image, truth = shot(renderer, height_m, yaw_rad,
+                                (0.08 * height_m, -0.05 * height_m))
+            backend.reset()
+            det = backend.detect(image, truth_prior(truth) if name == "direct" else None)
+            errors.append(corner_error(det.corners_px, truth, (0, 1, 2, 3))[0] if det.valid
+                          else math.inf)
+        if tol_px is not None:
+            assert max(errors) <= tol_px, f"{name} with the ring: corners off by {errors} px"
+        else:  # the ring is what makes the difference
+            assert max(errors) > 10.0, f"{name} without the ring: corners off by {errors} px"
+
+
+def test_the_page_pad_is_not_made_up_on_pad_free_frames():
+    pad = page_pad()
+    for name in ("direct", "global", "auto"):
+        backend = make_backend(name, pad)
+        for image in pad_free_frames(pad, 5):
+            backend.reset()
+            prior = Prior((320.0, 240.0), 80.0, 80.0, 0.1)
+            det = backend.detect(image, prior if name == "direct" else None)
+            assert not det.valid, f"{name} made up a page pad: {det}"

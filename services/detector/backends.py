@@ -126,6 +126,31 @@ class BackendParams:
         direct_max_iterations: ECC iterations per pyramid level.
         direct_eps: ECC convergence threshold (change of the warp).
         direct_max_template_px: side of the largest template level ECC uses [px].
+        direct_context_frac: width of a ring around the pad that ECC aligns too, as a
+            fraction of the template level's side (2 to ``direct_context_max_px`` px), where
+            the pad stands out from the ground (see ``direct_context_min_contrast``); 0
+            disables. The ring has the ground's grey: the pad's outline becomes part of the
+            template, and ECC's correlation (the thresholds' ``rho``) is then that of pad and
+            ring. Measured on a screenshot pad (a white page with fine text, 50 px at 4 m):
+            without it, ECC from 1.4-4 px / 4-12 % / 1.6-5 deg off the true pose ended a median
+            18-19 px off (it fitted the inner window: the text is a blur at that size) and
+            the global search's ECC failed or made up quads 0.5-0.65 of the pad's size; with
+            the ring 0.35 px, and its acquisitions' centres within 2.1 px but one of 11
+            (8.2). Fiducial pad 0.77 -> 0.61 px; default, paper pad and photo unchanged
+            (they have no ring, below).
+        direct_context_max_px: the ring's largest width [template level px]. A wide ring
+            outweighs the pad's inner detail where that must hold the pose: at 0.5 m, the
+            screenshot pad's bottom edge out of view, a 0.15 ring (19 px at the 128 px level)
+            ended 15-32 px off, 4 px 1.4-6.5 px.
+        direct_context_min_contrast: the ring is used only where the pad's median grey (at the
+            start pose) differs from the ground's grey by this many of the ground's robust
+            standard deviations (1.4826 MAD). The ground's grey is the farther from the pad's
+            of two estimates: the ring's own median (right for a track's start, even close to
+            the ground where the pad fills the region) and the region's (right for an
+            acquisition's start, however far off). Median at the true pose (landing frames at
+            2-4 m; region estimate): paper pad 0.37, photo 0.47, default 1.0 (no ring for
+            these; with one, the paper pad's error grew from 0.6 to 0.8-1.5 px), fiducial 5.0,
+            the screenshot 6.6.
         global_frame_width_px: width the frame is downscaled to for global matching [px].
         global_min_pad_px: smallest pad side searched, in downscaled px.
         global_scale_step: ratio of consecutive template sizes.
@@ -189,6 +214,9 @@ class BackendParams:
     direct_max_iterations: int = 40
     direct_eps: float = 1e-3
     direct_max_template_px: int = 128
+    direct_context_frac: float = 0.06
+    direct_context_max_px: int = 4
+    direct_context_min_contrast: float = 2.5
     global_frame_width_px: int = 320
     global_min_pad_px: float = 10.0
     global_scale_step: float = 1.2
@@ -331,6 +359,11 @@ _HALF = _mapping(0.5, 0.5)  # level l px -> level l-1 px of a halving pyramid
 _HALF_INV = np.linalg.inv(_HALF)
 
 
+def _shift(px: float) -> np.ndarray:
+    """Translation by (-px, -px): a template framed by a ``px`` border -> the bare template."""
+    return np.array([[1.0, 0.0, -px], [0.0, 1.0, -px], [0.0, 0.0, 1.0]])
+
+
 class EccAligner:
     """Intensity-based homography refinement of the template in an image (OpenCV's ECC).
 
@@ -379,6 +412,9 @@ class EccAligner:
         """
         ih, iw = gray.shape
         corners = project(H0, template_points(*self.template_size_px))[:4]
+        m = self.EDGE_MARGIN_PX
+        partial = partial_support and bool(np.any(corners < m) or np.any(corners[:, 0] > iw - 1 - m)
+                       or np.any(corners[:, 1] > ih - 1 - m))
         region = SearchRegion.around(corners, iw, ih, self.params.roi_margin_frac, 32,
                                      self.params.track_pad_px)
         if region is None:
@@ -400,18 +436,22 @@ class EccAligner:
         images = [work]
         for _ in range(n_coarse):
             images.append(cv2.pyrDown(images[-1]))
+        rho = 0.0
+        ground = self._ground_level(work, H, self.levels[top])
         for _ in range(n_coarse):
             H = _HALF_INV @ H @ _HALF  # noqa: N806
-        rho = 0.0
-        m = self.EDGE_MARGIN_PX
-        partial = partial_support and bool(np.any(corners < m) or np.any(corners[:, 0] > iw - 1 - m)
-                       or np.any(corners[:, 1] > ih - 1 - m))
         for c in range(n_coarse, -1, -1):
             img = images[c]
             if min(img.shape) < 8:
                 return None, 0.0, "region too small", region
-            warp = (H / H[2, 2]).astype(np.float32)
             level = self.levels[top + c]
+            ring = 0 if ground is None else self._ring_px(level)
+            if ring:
+                # The template in a ring of the ground's grey: ECC aligns the pad's outline too.
+                level = cv2.copyMakeBorder(level, ring, ring, ring, ring, cv2.BORDER_CONSTANT,
+                                           value=ground)
+                H = H @ _shift(ring)  # noqa: N806 (ringed template px -> level px -> image)
+            warp = (H / H[2, 2]).astype(np.float32)
             try:
                 if partial:
                     # Part of the pad lies outside the image: ECC compares only the template's
@@ -432,10 +472,69 @@ class EccAligner:
             except cv2.error:
                 return None, 0.0, "ECC did not converge", region
             H = warp.astype(np.float64)  # noqa: N806
+            if ring:
+                H = H @ _shift(-ring)  # noqa: N806
             if c:
                 H = _HALF @ H @ _HALF_INV  # noqa: N806
         H_img = region.to_image() @ H @ np.linalg.inv(self._to_template[top])  # noqa: N806
         return H_img, float(rho), "", region
+
+    def _ring_px(self, level: np.ndarray) -> int:
+        """The context ring's width at this template level [px]: 2 to ``direct_context_max_px``."""
+        return max(2, min(math.ceil(self.params.direct_context_frac * max(level.shape)),
+                          self.params.direct_context_max_px))
+
+    def _ground_level(self, work: np.ndarray, H: np.ndarray,  # noqa: N803
+                      level: np.ndarray) -> float | None:
+        """The ground's grey around the pad at ``H`` (level px -> ``work`` px), or None.
+
+        Two estimates of the ground's grey, each a median with a robust spread (1.4826 MAD):
+
+        - the ring itself around the start quad: right when the start is (a track's), even
+          where the pad is most of the region (close to the ground);
+        - the whole work region (the start quad with ``roi_margin_frac`` of its side on each
+          side): right however far off the start is (an acquisition's may be a fraction of
+          the pad, inside it) while the pad is a minority of the region.
+
+        The one farther from the pad's median grey at ``H`` is taken. None (no ring) when the
+        ring is disabled or the pad does not stand out from it by
+        ``direct_context_min_contrast`` of its spread: a pad about the ground's grey has no
+        outline to align, and the ring would add the ground's texture as noise (see
+        :class:`BackendParams`).
+        """
+        if self.params.direct_context_frac <= 0:
+            return None
+        ring = self._ring_px(level)
+        lh, lw = level.shape
+        size = (lw + 2 * ring, lh + 2 * ring)
+        warp = (H @ _shift(ring)).astype(np.float32)
+        seen = cv2.warpPerspective(work, warp, size,
+                                   flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
+        on_pad = np.zeros(seen.shape, bool)
+        on_pad[ring:ring + lh, ring:ring + lw] = True
+        box = project(warp.astype(np.float64), np.array(
+            [[0.0, 0.0], [size[0], 0.0], [size[0], size[1]], [0.0, size[1]]]))
+        if np.all(box >= 0) and np.all(box[:, 0] <= work.shape[1] - 1) and np.all(
+                box[:, 1] <= work.shape[0] - 1):
+            inside = np.ones(seen.shape, bool)  # all of it in the image (most frames)
+        else:
+            inside = cv2.warpPerspective(np.full(work.shape, 255, np.uint8), warp, size,
+                                         flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) > 0
+        pad = seen[on_pad & inside]
+        if pad.size < lw * lh // 4:
+            return None
+        pad_px = float(np.median(pad))
+        around = seen[~on_pad & inside]
+        best: tuple[float, float] | None = None  # (contrast in sigmas, ground grey)
+        region = work[::2, ::2]  # a median needs no more
+        for ground in ((around,) if around.size >= 2 * (lw + lh) else ()) + (region,):
+            grey = float(np.median(ground))
+            sigma = 1.4826 * float(np.median(np.abs(ground.astype(np.float32) - grey)))
+            contrast = abs(pad_px - grey) / max(1.0, sigma)
+            if best is None or contrast > best[0]:
+                best = (contrast, grey)
+        assert best is not None
+        return best[1] if best[0] >= self.params.direct_context_min_contrast else None
 
     def _inner_mask(self, shape: tuple[int, ...], halvings: int) -> np.ndarray:
         """255 on an image of ``shape`` but for a rim: EDGE_MARGIN_PX at the finest level.
