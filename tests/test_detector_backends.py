@@ -28,6 +28,7 @@ from services.detector.backends import (
     MAX_TEMPLATE_SIDE_PX,
     BackendParams,
     Prior,
+    detection_from_homography,
     expected_sides_px,
     make_backend,
     prior_from_state,
@@ -696,3 +697,33 @@ def test_the_page_pad_is_not_made_up_on_pad_free_frames():
             prior = Prior((320.0, 240.0), 80.0, 80.0, 0.1)
             det = backend.detect(image, prior if name == "direct" else None)
             assert not det.valid, f"{name} made up a page pad: {det}"
+
+
+def test_auto_turns_a_track_acquired_a_quarter_turn_off():
+    """A page acquired turned by a quarter (its outline cannot tell) is turned back as it grows.
+
+    The track is acquired at 4.5 m from the renderer's pose turned by a quarter, followed
+    there, then seen at 1.5 m (the prior moves it): the pad has grown more than
+    ``turn_check_growth`` times, and ECC from the true quarter turn correlates clearly better.
+    """
+    pad = page_pad()
+    renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
+    far, far_truth = shot(renderer, 4.5, 0.3, (0.36, -0.225))
+    near, near_truth = shot(renderer, 1.5, 0.3, (0.12, -0.075))
+    for params, turned_back in ((BackendParams(), True),
+                                (BackendParams(turn_check_growth=0.0), False)):
+        auto = make_backend("auto", pad, params)
+        w, h = auto.template_size_px
+        template_corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5],
+                                     [-0.5, h - 0.5]], np.float32)
+        turned = cv2.getPerspectiveTransform(template_corners,
+                                             np.roll(far_truth, 1, axis=0).astype(np.float32))
+        auto.settle(detection_from_homography(turned, (w, h), far.shape[1], far.shape[0],
+                                              params, "auto/global"))
+        det = auto.detect(far)
+        assert det.valid and corner_error(det.corners_px, far_truth, (0, 1, 2, 3))[1] == 3
+        det = auto.detect(near, truth_prior(near_truth, 0.0, 1.0, 0.0))
+        assert det.valid, det.reason
+        err_px, turn = corner_error(det.corners_px, near_truth, (0, 1, 2, 3))
+        assert err_px <= 0.8
+        assert (turn == 0) == turned_back, f"turn {turn} with {params.turn_check_growth=}"

@@ -189,6 +189,13 @@ class BackendParams:
         fiducial_refine: refine the markers' homography with ECC over the whole pad (kept
             only if ECC validates it): marker corners of a ~20 px tag are off by 1-2 px, which
             the extrapolation to the pad's corners doubles.
+        turn_check_growth: ``auto`` only: each time a track's pad has grown this much since
+            it was acquired or last checked, ECC also runs from the other three quarter turns
+            of its pose, and takes one whose correlation beats the track's by
+            ``turn_check_margin``; 0 disables. Why: a pad with little inner detail at the
+            acquisition's size (a screenshot page at 4 m) may be acquired turned by a quarter,
+            which its outline cannot tell; near the ground its detail can (at 0.9-0.5 m, the
+            screenshot: 0.98 against 0.90-0.91), and the turned track was lost there.
         lost_search_after: ``auto`` only: once this many frames in a row had no pad, it
             acquires only on every ``lost_search_period``-th frame and reports the others
             invalid at no cost. A failed full-frame acquisition costs 35-80 ms (640x480, a
@@ -233,6 +240,8 @@ class BackendParams:
     fiducial_dictionary: str = "DICT_APRILTAG_36h11"
     fiducial_ids: tuple[int, ...] = ()
     fiducial_refine: bool = True
+    turn_check_growth: float = 1.5
+    turn_check_margin: float = 0.03
     lost_search_after: int = 10
     lost_search_period: int = 4
     overfill_search_period: int = 10
@@ -357,6 +366,14 @@ def _mapping(scale_x: float, scale_y: float) -> np.ndarray:
 
 _HALF = _mapping(0.5, 0.5)  # level l px -> level l-1 px of a halving pyramid
 _HALF_INV = np.linalg.inv(_HALF)
+
+
+def _quarter_turn(template_size_px: tuple[int, int], turns: int) -> np.ndarray:
+    """Template px -> template px: ``turns`` quarter turns about the template's centre."""
+    w, h = template_size_px
+    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    c, s = [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)][turns % 4]
+    return np.array([[c, -s, cx - c * cx + s * cy], [s, c, cy - s * cx - c * cy], [0.0, 0.0, 1.0]])
 
 
 def _shift(px: float) -> np.ndarray:
@@ -1313,12 +1330,14 @@ class AutoBackend:
         self._last_H: np.ndarray | None = None  # noqa: N815
         self._misses = 0  # frames in a row without the pad
         self._throttle_from: int | None = None  # the miss at which an overfilling pad was lost
+        self._turns_checked_px: float | None = None  # the track's pad side at its last check
 
     def reset(self) -> None:
         """Forget the last homography: the next frame is a full acquisition."""
         self._last_H = None
         self._misses = 0
         self._throttle_from = None
+        self._turns_checked_px = None
 
     @property
     def last_homography(self) -> np.ndarray | None:
@@ -1361,11 +1380,42 @@ class AutoBackend:
               else moved_by_prior(self._last_H, self.template_size_px, prior))
         det = within_sides(self.direct.refine(gray, H0, "auto/direct",
                                               self.params.direct_min_correlation), sides_px)
+        if det.valid:
+            det = self._check_turns(gray, det, sides_px)
         if not det.valid and math.sqrt(_quad_area(project(
                 self._last_H, template_points(*self.template_size_px))[:4])) > min(gray.shape):
             self._throttle_from = self._misses
             det.reason = f"{det.reason} (the pad was larger than the view)"
         return det
+
+    def _check_turns(self, gray: np.ndarray, det: Detection, sides_px: Sides | None
+                     ) -> Detection:
+        """The track, or its pose turned by a quarter if that correlates clearly better.
+
+        Run once the pad has grown ``turn_check_growth`` times since the last check (or the
+        acquisition): see :class:`BackendParams`.
+        """
+        growth = self.params.turn_check_growth
+        assert det.width_px is not None and det.height_px is not None
+        side_px = math.sqrt(det.width_px * det.height_px)
+        if growth <= 0:
+            return det
+        if self._turns_checked_px is None:
+            self._turns_checked_px = side_px
+            return det
+        if side_px < growth * self._turns_checked_px:
+            return det
+        self._turns_checked_px = side_px
+        assert det.homography is not None
+        best = det
+        for turns in (1, 2, 3):
+            turned = within_sides(self.direct.refine(
+                gray, det.homography @ _quarter_turn(self.template_size_px, turns),
+                "auto/direct", self.params.direct_min_correlation), sides_px)
+            if turned.valid and (turned.score or 0.0) > ((best.score or 0.0)
+                                                         + self.params.turn_check_margin):
+                best = turned
+        return best
 
     def _throttle_start(self) -> int | None:
         """The miss from which searches are throttled (None: never)."""
@@ -1412,6 +1462,8 @@ class AutoBackend:
         """Take this frame's result: track from it next, or count a miss."""
         self._misses = 0 if det.valid else self._misses + 1
         self._last_H = det.homography if det.valid else None
+        if not det.valid or det.backend != "auto/direct":
+            self._turns_checked_px = None  # lost or acquired: the next track starts the count
         if det.valid:
             self._throttle_from = None
 
