@@ -11,6 +11,7 @@ import pytest
 
 from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.detector.backends import make_backend
+from services.detector.detector import to_gray
 from services.detector.lens import Lens, Lenses, detect_frame
 from services.sim.camera_model import Renderer, make_intrinsics, pad_corners_px, project
 
@@ -81,3 +82,34 @@ def test_beyond_the_frame_points_keep_moving_outwards():
         assert np.all(np.diff(radius) > 0), angle
     far = lens.to_frame(np.array([[320.0 - 1500.0, 240.0 - 1500.0]]))[0]
     assert far[0] < 0 and far[1] < 0  # outside the frame, where the pad's corner is
+
+
+def test_a_track_undistorts_only_near_the_pad_and_finds_what_the_whole_frame_gives():
+    """A descent tracked by ``auto`` through the lens, each frame detected twice: through
+    ``detect_frame`` (a track undistorts only its bounds) and on the wholly undistorted frame.
+    Both give the same corners to 1e-9 px, within 1 px of the renderer's (measured 0.46-0.86
+    px); the region is 15-34 % of the frame (measured) as the pad grows from 3 m to 1.9 m."""
+    pad = load_pad(DEFAULT_PAD_PATH)
+    renderer = Renderer(pad, 1.0, ground_seed=7, intrinsics=INTRINSICS)
+    region_path, lenses = make_backend("auto", pad), Lenses()
+    whole_path, lens = make_backend("auto", pad), Lens(INTRINSICS, 640, 480)
+    areas = []
+    for i in range(12):
+        height_m = 3.0 - 0.1 * i
+        vehicle = np.array([0.2 - 0.01 * i, 0.1, -height_m])
+        image = renderer.render(vehicle, 0.4, np.zeros(3), 0.3).copy()
+        truth = pad_corners_px(vehicle, 0.4, np.zeros(3), 0.3, 1.0, renderer.mounting,
+                               renderer.intrinsics)
+        bounds = region_path.track_bounds(None, 640, 480)
+        if i > 0:
+            assert bounds is not None  # tracking from the second frame on
+            x0, y0, x1, y1 = bounds
+            areas.append((x1 - x0) * (y1 - y0) / (640 * 480))
+        det = detect_frame(region_path, lenses, image, INTRINSICS, None, None)
+        whole = lens.detection(whole_path.detect(lens.undistort(to_gray(image))))
+        assert det.valid and whole.valid
+        assert np.allclose(det.corners_px, whole.corners_px, atol=1e-9, rtol=0.0), i
+        errors = [np.hypot(*(np.roll(det.corners_px, k, axis=0) - truth).T).max()
+                  for k in range(4)]
+        assert min(errors) < 1.0, height_m
+    assert 0.1 < min(areas) and max(areas) < 0.4

@@ -30,6 +30,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -1295,6 +1296,9 @@ class FiducialBackend:
         return det
 
 
+TRACK_BOUNDS_SLACK = 0.4  # see AutoBackend.track_bounds
+
+
 class AutoBackend:
     """Acquire globally, track with ECC around the prediction, fall back after a miss.
 
@@ -1350,22 +1354,45 @@ class AutoBackend:
         return self._misses
 
     def detect(self, image: np.ndarray, prior: Prior | None = None,
-               sides_px: Sides | None = None) -> Detection:
+               sides_px: Sides | None = None,
+               full_image: Callable[[], np.ndarray] | None = None) -> Detection:
         """Track from the last homography, else acquire (see the class docstring).
 
-        Both only within ``sides_px`` when given: a track that leaves them is lost.
+        Both only within ``sides_px`` when given: a track that leaves them is lost. With
+        ``full_image``, ``image`` need only hold the pixels within :meth:`track_bounds` (a lens
+        undistorts just those), and an acquisition takes ``full_image()`` instead.
         """
         gray = to_gray(image)
         last = self._last_H
         det = self.track(gray, prior, sides_px)
         if det is None or not det.valid:
             if self.search_due():
-                det = self.acquire(gray, prior, last, sides_px)
+                whole = gray if full_image is None else to_gray(full_image())
+                det = self.acquire(whole, prior, last, sides_px)
             else:
                 det = Detection(False, f"lost for {self._misses} frames: searching every "
                                 f"{self.search_period}th frame", backend=self.name)
         self.settle(det)
         return det
+
+    def track_bounds(self, prior: Prior | None, image_w: int, image_h: int
+                     ) -> tuple[int, int, int, int] | None:
+        """The pixels the next :meth:`track` may read, (x0, y0, x1, y1); None: no track.
+
+        The region ECC crops around the start quad (``roi_margin_frac`` of its side on each
+        side) grown by ``TRACK_BOUNDS_SLACK`` of the side, for the regions around where ECC
+        ends (the quarter-turn check's) and the polar check of a small pad.
+        """
+        if self._last_H is None:
+            return None
+        H0 = (self._last_H if prior is None  # noqa: N806
+              else moved_by_prior(self._last_H, self.template_size_px, prior))
+        region = SearchRegion.around(project(H0, template_points(*self.template_size_px))[:4],
+                                     image_w, image_h,
+                                     self.params.roi_margin_frac + TRACK_BOUNDS_SLACK, 32, 1e9)
+        if region is None:
+            return None
+        return region.x0_px, region.y0_px, region.x1_px, region.y1_px
 
     def track(self, gray: np.ndarray, prior: Prior | None,
               sides_px: Sides | None = None) -> Detection | None:

@@ -15,6 +15,7 @@ repeat, acquires in line (``DetectorSettings.background_acquisition``, false in 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
@@ -46,8 +47,12 @@ class BackgroundAcquisition:
         self.adopted = 0  # acquisitions that found the pad and were tracked from
 
     def detect(self, image: np.ndarray, prior: Prior | None = None,
-               sides_px: Sides | None = None) -> Detection:
-        """This frame's detection, never waiting for an acquisition."""
+               sides_px: Sides | None = None,
+               full_image: Callable[[], np.ndarray] | None = None) -> Detection:
+        """This frame's detection, never waiting for an acquisition.
+
+        ``full_image`` as in :meth:`AutoBackend.detect`.
+        """
         gray = to_gray(image)
         if self._pending is not None and self._pending.done():
             found, self._pending = self._pending.result(), None
@@ -62,7 +67,8 @@ class BackgroundAcquisition:
             return det
         self._since_search += 1
         if self._pending is None and self._search_due():
-            self._pending = self._pool.submit(self.backend.acquire, gray, prior, last, sides_px)
+            whole = gray if full_image is None else to_gray(full_image())
+            self._pending = self._pool.submit(self.backend.acquire, whole, prior, last, sides_px)
             self._since_search = 0
             self.searches += 1
             reason = "acquiring in the background"
@@ -81,6 +87,13 @@ class BackgroundAcquisition:
         if not self.backend.throttled:
             return True
         return self._since_search >= self.backend.search_period
+
+    def track_bounds(self, prior: Prior | None, image_w: int, image_h: int
+                     ) -> tuple[int, int, int, int] | None:
+        """:meth:`AutoBackend.track_bounds`; None while an acquisition runs (nothing tracks)."""
+        if self._pending is not None and self._pending.done():
+            return None  # it may be adopted on this frame: then the track starts elsewhere
+        return self.backend.track_bounds(prior, image_w, image_h)
 
     def wait_idle(self, timeout_s: float | None = None) -> None:
         """Block until the running acquisition, if any, has ended (its result is kept)."""
