@@ -665,14 +665,14 @@ def page_pad(side_px: int = 600) -> np.ndarray:
 def test_ecc_aligns_the_outline_of_a_pad_with_only_faint_texture(name):
     """The ground ring (``direct_context_frac``) puts the page's outline into ECC's template.
 
-    Truth from the renderer. Measured with the ring: 0.31-0.48 px at 1.5-5 m for every backend;
+    Truth from the renderer. Measured with the ring: 0.33-0.44 px at 1.5-5 m for every backend;
     without it direct ended 14-47 px off (it fits the inner window) and global made up a quad
     20 px off at 3.5 m. The page's quarter turn is not asserted: its faint text does not
     resolve it at 59 px (global found it turned by one quarter there).
     """
     pad = page_pad()
     renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
-    for params, tol_px in ((BackendParams(), 0.8), (BackendParams(direct_context_frac=0.0), None)):
+    for params, tol_px in ((BackendParams(), 0.6), (BackendParams(direct_context_frac=0.0), None)):
         backend = make_backend(name, pad, params)
         errors = []
         for height_m, yaw_rad in [(1.5, 0.3), (3.5, 2.2), (5.0, 4.4)]:
@@ -704,7 +704,8 @@ def test_auto_turns_a_track_acquired_a_quarter_turn_off():
 
     The track is acquired at 4.5 m from the renderer's pose turned by a quarter, followed
     there, then seen at 1.5 m (the prior moves it): the pad has grown more than
-    ``turn_check_growth`` times, and ECC from the true quarter turn correlates clearly better.
+    ``turn_check_growth`` times, and ECC from the true quarter turn correlates clearly better
+    (measured: 0.41 px off the renderer's corners, in order, correlation 0.99).
     """
     pad = page_pad()
     renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
@@ -725,5 +726,5 @@ def test_auto_turns_a_track_acquired_a_quarter_turn_off():
         det = auto.detect(near, truth_prior(near_truth, 0.0, 1.0, 0.0))
         assert det.valid, det.reason
         err_px, turn = corner_error(det.corners_px, near_truth, (0, 1, 2, 3))
-        assert err_px <= 0.8
+        assert err_px <= 0.6
         assert (turn == 0) == turned_back, f"turn {turn} with {params.turn_check_growth=}"

@@ -1375,6 +1375,12 @@ class AutoBackend:
         self.settle(det)
         return det
 
+    def _track_start(self, prior: Prior | None) -> np.ndarray | None:
+        """The homography a track starts from: the last one, moved by the prior; None: none."""
+        if self._last_H is None or prior is None:
+            return self._last_H
+        return moved_by_prior(self._last_H, self.template_size_px, prior)
+
     def track_bounds(self, prior: Prior | None, image_w: int, image_h: int
                      ) -> tuple[int, int, int, int] | None:
         """The pixels the next :meth:`track` may read, (x0, y0, x1, y1); None: no track.
@@ -1383,10 +1389,9 @@ class AutoBackend:
         side) grown by ``TRACK_BOUNDS_SLACK`` of the side, for the regions around where ECC
         ends (the quarter-turn check's) and the polar check of a small pad.
         """
-        if self._last_H is None:
+        H0 = self._track_start(prior)  # noqa: N806
+        if H0 is None:
             return None
-        H0 = (self._last_H if prior is None  # noqa: N806
-              else moved_by_prior(self._last_H, self.template_size_px, prior))
         region = SearchRegion.around(project(H0, template_points(*self.template_size_px))[:4],
                                      image_w, image_h,
                                      self.params.roi_margin_frac + TRACK_BOUNDS_SLACK, 32, 1e9)
@@ -1401,10 +1406,9 @@ class AutoBackend:
         A miss while the last pad was larger than the frame's shorter side starts the
         lost-search throttle at once (see :class:`BackendParams`).
         """
-        if self._last_H is None:
+        H0 = self._track_start(prior)  # noqa: N806
+        if H0 is None:
             return None
-        H0 = (self._last_H if prior is None  # noqa: N806
-              else moved_by_prior(self._last_H, self.template_size_px, prior))
         det = within_sides(self.direct.refine(gray, H0, "auto/direct",
                                               self.params.direct_min_correlation), sides_px)
         if det.valid:

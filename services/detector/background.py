@@ -90,7 +90,10 @@ class BackgroundAcquisition:
 
     def track_bounds(self, prior: Prior | None, image_w: int, image_h: int
                      ) -> tuple[int, int, int, int] | None:
-        """:meth:`AutoBackend.track_bounds`; None while an acquisition runs (nothing tracks)."""
+        """:meth:`AutoBackend.track_bounds`, or None when an acquisition has finished.
+
+        It may be adopted on this frame, and the track then starts from its pose.
+        """
         if self._pending is not None and self._pending.done():
             return None  # it may be adopted on this frame: then the track starts elsewhere
         return self.backend.track_bounds(prior, image_w, image_h)
