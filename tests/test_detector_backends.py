@@ -728,3 +728,82 @@ def test_auto_turns_a_track_acquired_a_quarter_turn_off():
         err_px, turn = corner_error(det.corners_px, near_truth, (0, 1, 2, 3))
         assert err_px <= 0.6
         assert (turn == 0) == turned_back, f"turn {turn} with {params.turn_check_growth=}"
+
+
+def blurred_noisy(image: np.ndarray, seed: int) -> np.ndarray:
+    """The frame as a camera delivers it: 1 px of blur and 3 grey levels of noise."""
+    out = cv2.GaussianBlur(image.astype(np.float32), (0, 0), 1.0)
+    out += np.random.default_rng(seed).normal(0.0, 3.0, out.shape).astype(np.float32)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def diagonals_crossing(corners: np.ndarray) -> np.ndarray:
+    """Where the quad's diagonals cross: the image of a square's centre under any homography."""
+    p = [np.append(c, 1.0) for c in corners]
+    x = np.cross(np.cross(p[0], p[2]), np.cross(p[1], p[3]))
+    return x[:2] / x[2]
+
+
+def test_a_track_near_the_ground_keeps_to_the_pose_it_starts_from():
+    """A track's ECC stops its pyramid at ``track_coarsest_pad_px`` (40 px).
+
+    At 0.45-0.55 m the page reaches past the image's edge or nearly; from within 3 px of the
+    renderer's pose, on a blurred, noisy frame, ECC ended within 2.5 px of it (measured
+    1.1-2.5 px) at every pose; going down to 24 px, as acquisitions do, it left the pose for
+    a wrong optimum 14 px off at one of them (measured; a screenshot pad's track was lost that
+    way at 0.5 m).
+    """
+    pad = page_pad()
+    renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
+    poses = [(0.5, 0.05, 0.1), (0.48, 0.1, 0.05), (0.52, -0.05, 0.12), (0.45, 0.12, -0.05),
+             (0.55, 0.15, 0.15), (0.5, -0.1, -0.1)]  # (height, north, east) [m]
+    for params, tol_px in ((BackendParams(), 3.0), (BackendParams(track_coarsest_pad_px=24.0),
+                                                    None)):
+        direct = make_backend("direct", pad, params)
+        w, h = direct.template_size_px
+        points = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+        errors = []
+        for i, (height_m, north_m, east_m) in enumerate(poses):
+            vehicle = np.array([north_m, east_m, -height_m])
+            image = blurred_noisy(renderer.render(vehicle, 0.4, np.zeros(3), 0.3), i)
+            truth = pad_corners_px(vehicle, 0.4, np.zeros(3), 0.3, PAD_SIZE_M,
+                                   renderer.mounting, renderer.intrinsics)
+            true_h, _ = cv2.findHomography(points, truth)
+            for dx, dy in ((0.0, 0.0), (2.0, -1.5), (-3.0, 2.0)):
+                start = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]]) @ true_h
+                det = direct.refine(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), start, "direct",
+                                    params.direct_min_correlation)
+                errors.append(corner_error(det.corners_px, truth, (0,))[0] if det.valid
+                              else math.inf)
+        if tol_px is not None:
+            assert max(errors) <= tol_px, errors
+        else:
+            assert max(errors) > 10.0, errors
+
+
+def test_a_track_of_a_pad_overfilling_the_view_is_worked_finer():
+    """A region the image's edge clips is downscaled less (``track_pad_px``).
+
+    At 0.4 and 0.3 m the page overfills the view; from 3-6 px off the renderer's pose ECC's
+    pad centre ended within 2.4 px of the truth (the image of the pad's centre: where the
+    renderer's corners' diagonals cross). With the region downscaled so the whole pad spans
+    120 px, it failed at 0.3 m from every start (measured).
+    """
+    pad = page_pad()
+    renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
+    direct = make_backend("direct", pad)
+    w, h = direct.template_size_px
+    points = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    for i, (height_m, north_m, east_m) in enumerate([(0.4, 0.02, 0.03), (0.3, 0.0, 0.02)]):
+        vehicle = np.array([north_m, east_m, -height_m])
+        image = blurred_noisy(renderer.render(vehicle, 0.4, np.zeros(3), 0.3), i)
+        truth = pad_corners_px(vehicle, 0.4, np.zeros(3), 0.3, PAD_SIZE_M, renderer.mounting,
+                               renderer.intrinsics)
+        true_h, _ = cv2.findHomography(points, truth)
+        for dx, dy in ((3.0, -2.0), (-4.0, 3.0), (6.0, 5.0)):
+            start = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]]) @ true_h
+            det = direct.refine(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), start, "direct",
+                                BackendParams().direct_min_correlation)
+            assert det.valid, (height_m, det.reason)
+            err = np.abs(det.centroid_px - diagonals_crossing(truth)).max()
+            assert err <= 3.0, (height_m, (dx, dy), err)

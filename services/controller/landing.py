@@ -181,7 +181,7 @@ class LandingConfig:
     final_action: FinalAction = FinalAction.LAND  # PLND_STRICT
     final_approach_height_m: float = 0.0  # PLD_FAPPR_ALT: lost below it in FINAL -> land
     land_when_overfilled: bool = False  # lost in FINAL right after the pad overfilled the view
-    land_visible_fraction: float = 0.5  # FINAL lands (centred, aligned) below this much in view
+    land_visible_fraction: float = 0.75  # FINAL lands (centred, aligned) below this much in view
     # centring tolerance of that landing: the track is about to be lost, and a landing decided
     # on it beats a blind one after the loss
     land_overfill_error_px: float = 40.0
@@ -411,10 +411,13 @@ class LandingController:
 
         Also (ours) when less than ``land_visible_fraction`` of the pad is in view (``visible``,
         :meth:`visible_fraction`): the
-        detector is about to lose it (its ECC needs 30 % in view), and the decision is better
-        taken on a tracking state than on a lost one; centred then within
-        ``land_overfill_error_px`` (40 px: 3.7 cm for a 1 m pad 1080 px wide, at 0.29 m
-        with the 640 px camera), since waiting for 20 px in wind ended in the loss.
+        detector is about to lose it, and the decision is better taken on a tracking state
+        than on a lost one. 0.75 (0.31 m for a 1 m pad with the default camera), not 0.5
+        (0.26 m): a pad whose detail is fine text (a screenshot) was tracked to 0.32 m only,
+        and landed after 3 retries 10.4 cm off at 0.5, 2.3 cm off at 0.75 (4 trials); the
+        drawn pads landed as before (1.48 against 1.51 cm, 10 trials). Centred then within
+        ``land_overfill_error_px`` (40 px: at most 6 cm at 0.31 m with the default camera,
+        f = 205 px), since waiting for 20 px in wind ended in the loss.
         """
         c = self.config
         if visible < c.land_visible_fraction:

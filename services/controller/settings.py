@@ -16,7 +16,7 @@ setting                       modelled on                      meaning here
 ``final_approach_height_m``   PLD_FAPPR_ALT                    lost in FINAL below it: land anyway
 ``land_when_overfilled`` False (ours)                          lost in FINAL after the pad
                                                                overfilled the view: land
-``land_visible_fraction`` 0.5 (ours)                           FINAL lands (centred, aligned)
+``land_visible_fraction`` 0.75 (ours)                          FINAL lands (centred, aligned)
                                                                with less of the pad in view
 ``land_overfill_error_px``    40 px (ours)                     ... if centred within it
 ``climb_on_start`` True       (PX4 climbs to PLD_SRCH_ALT)     pad never seen: climb, not hold
@@ -112,7 +112,7 @@ class ControllerSettings(ServiceSettings):
     final_action: FinalAction = FinalAction.LAND  # PLND_STRICT
     final_approach_height_m: float = Field(default=0.0, ge=0.0, le=10.0)  # PLD_FAPPR_ALT
     land_when_overfilled: bool = False  # lost in FINAL after the pad overfilled the view: land
-    land_visible_fraction: float = Field(default=0.5, ge=0.0, le=1.0)  # FINAL lands below it
+    land_visible_fraction: float = Field(default=0.75, ge=0.0, le=1.0)  # FINAL lands below it
     land_overfill_error_px: float = Field(default=40.0, ge=0.0, le=1000.0)  # ... if centred
     touchdown: Touchdown = Touchdown.AUTOPILOT  # after the landing condition: LAND or OFFBOARD
     touchdown_descent_mps: float = Field(default=0.5, gt=0.0, le=3.0)

@@ -31,7 +31,7 @@ import functools
 import hashlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import cv2
@@ -122,7 +122,20 @@ class BackendParams:
         track_pad_px: a region is downscaled so that the pad spans at most this [px] (its
             bounding box). 120 against 160: ECC tracking takes about half the time below 1.5 m
             (0.6 m: 3.1-5.2 against 6.9-9.4 ms a frame, 3 pads) for centroid errors within
-            0.03 px at 0.6-2 m (0.19-0.21 against 0.07-0.12 px at 0.4 m).
+            0.03 px at 0.6-2 m (0.19-0.21 against 0.07-0.12 px at 0.4 m). A region clipped
+            by the image's edge (the pad reaching past it) is downscaled less, to at most the
+            area of an unclipped one (side ``(1 + 2 roi_margin_frac) track_pad_px``): near the
+            ground only part of the pad is in view, and at 120 px for the whole pad the part
+            in view kept too little detail (the screenshot pad was lost at 0.36 m, its view
+            128 x 96 work px; tracked to 0.32 m with it).
+        track_coarsest_pad_px: a track's ECC halves the work image only while the pad
+            spans at least this [px] at the coarsest level (an acquisition's goes down to
+            ``2 * EccAligner.MIN_LEVEL_PX``, 24 px). A track starts within a few px of its
+            pose; at the 24-30 px level the outline of a pad that reaches past the image's
+            edge is a few blurred pixels, and ECC left the true pose from there for a wrong
+            optimum (measured on a screenshot pad at 0.5 m, 440 px: from its exact pose,
+            ended 45-56 px off, correlation 0.90, in 5 of 8 starts; with 40 px, 1.3-2.0 px in
+            8 of 8).
         direct_min_correlation: ECC correlation below which ``direct`` says invalid.
         direct_max_iterations: ECC iterations per pyramid level.
         direct_eps: ECC convergence threshold (change of the warp).
@@ -218,6 +231,7 @@ class BackendParams:
     roi_margin_frac: float = 0.6
     roi_min_side_px: int = 96
     track_pad_px: float = 120.0
+    track_coarsest_pad_px: float = 40.0
     direct_min_correlation: float = 0.8
     direct_max_iterations: int = 40
     direct_eps: float = 1e-3
@@ -422,8 +436,9 @@ class EccAligner:
                ) -> tuple[np.ndarray | None, float, str, SearchRegion | None]:
         """Align the template to ``gray`` starting from ``H0`` (template -> image).
 
-        With ``partial_support``, a pad that ``H0`` puts partly outside the image is aligned on
-        the template pixels it puts inside (see the loop below); else on the whole template.
+        With ``partial_support`` (a track's), a pad that ``H0`` puts partly outside the image is
+        aligned on the template pixels it puts inside (see the loop below), and the pyramid
+        stops at ``track_coarsest_pad_px``; else the whole template, down to 24 px.
 
         Returns:
             (H or None, ECC correlation (0 if it failed), reason when it failed, region used).
@@ -437,6 +452,7 @@ class EccAligner:
                                      self.params.track_pad_px)
         if region is None:
             return None, 0.0, "prior quad outside the image", None
+        region = self._unclip(region, iw, ih)
         work = work_image(gray, region)
         side_work_px = math.sqrt(max(_quad_area(corners), 1.0)) * region.scale
         # The finest template level at most 1.3x the pad's size in the work image: a template
@@ -447,9 +463,11 @@ class EccAligner:
             top += 1
         H = np.linalg.inv(region.to_image()) @ H0 @ self._to_template[top]  # noqa: N806
         # Coarse to fine: the image halved as often as the template levels below ``top`` allow.
+        coarsest_px = (self.params.track_coarsest_pad_px if partial_support
+                       else 2 * self.MIN_LEVEL_PX)
         n_coarse = 0
         while (top + n_coarse + 1 < len(self.levels)
-               and side_work_px / 2 ** (n_coarse + 1) >= 2 * self.MIN_LEVEL_PX):
+               and side_work_px / 2 ** (n_coarse + 1) >= coarsest_px):
             n_coarse += 1
         images = [work]
         for _ in range(n_coarse):
@@ -496,6 +514,26 @@ class EccAligner:
                 H = _HALF @ H @ _HALF_INV  # noqa: N806
         H_img = region.to_image() @ H @ np.linalg.inv(self._to_template[top])  # noqa: N806
         return H_img, float(rho), "", region
+
+    def _unclip(self, region: SearchRegion, image_w: int, image_h: int) -> SearchRegion:
+        """``region`` at a finer scale if the image's edge clipped it (see ``track_pad_px``).
+
+        The finer scale keeps the work image within the area of an unclipped region, and the
+        pad within 1.3 times the largest template level (as the level choice in
+        :meth:`refine`: an image much finer than the template only lowers the correlation;
+        measured with no such bound, the screenshot's fell from 0.97 to 0.87 by 0.36 m and it
+        was lost there).
+        """
+        clipped = (region.x0_px == 0 or region.y0_px == 0 or region.x1_px == image_w
+                   or region.y1_px == image_h)
+        if region.scale >= 1.0 or not clipped:
+            return region
+        area_px = (region.x1_px - region.x0_px) * (region.y1_px - region.y0_px)
+        unclipped_px = ((1.0 + 2.0 * self.params.roi_margin_frac) * self.params.track_pad_px) ** 2
+        side_px = self.params.track_pad_px / region.scale  # the pad's box, image px
+        scale = min(1.0, math.sqrt(unclipped_px / max(area_px, 1)),
+                    1.3 * max(self.levels[0].shape) / side_px)
+        return region if scale <= region.scale else replace(region, scale=scale)
 
     def _ring_px(self, level: np.ndarray) -> int:
         """The context ring's width at this template level [px]: 2 to ``direct_context_max_px``."""
