@@ -122,12 +122,13 @@ class BackendParams:
         track_pad_px: a region is downscaled so that the pad spans at most this [px] (its
             bounding box). 120 against 160: ECC tracking takes about half the time below 1.5 m
             (0.6 m: 3.1-5.2 against 6.9-9.4 ms a frame, 3 pads) for centroid errors within
-            0.03 px at 0.6-2 m (0.19-0.21 against 0.07-0.12 px at 0.4 m). A region clipped
-            by the image's edge (the pad reaching past it) is downscaled less, to at most the
-            area of an unclipped one (side ``(1 + 2 roi_margin_frac) track_pad_px``): near the
-            ground only part of the pad is in view, and at 120 px for the whole pad the part
-            in view kept too little detail (the screenshot pad was lost at 0.36 m, its view
-            128 x 96 work px; tracked to 0.32 m with it).
+            0.03 px at 0.6-2 m (0.19-0.21 against 0.07-0.12 px at 0.4 m). A track's region
+            clipped by the image's edge (the pad reaching past it) is downscaled less, to at
+            most the area of an unclipped one (side ``(1 + 2 roi_margin_frac) track_pad_px``)
+            and the pad at most 1.3 times the largest template level: near the ground only
+            part of the pad is in view, and at 120 px for the whole pad the part in view kept
+            too little detail (the screenshot pad was lost at 0.36 m, its view 128 x 96 work
+            px; tracked to 0.32 m with it).
         track_coarsest_pad_px: a track's ECC halves the work image only while the pad
             spans at least this [px] at the coarsest level (an acquisition's goes down to
             ``2 * EccAligner.MIN_LEVEL_PX``, 24 px). A track starts within a few px of its
@@ -437,8 +438,9 @@ class EccAligner:
         """Align the template to ``gray`` starting from ``H0`` (template -> image).
 
         With ``partial_support`` (a track's), a pad that ``H0`` puts partly outside the image is
-        aligned on the template pixels it puts inside (see the loop below), and the pyramid
-        stops at ``track_coarsest_pad_px``; else the whole template, down to 24 px.
+        aligned on the template pixels it puts inside (see the loop below), a region the
+        image's edge clips is worked finer (``track_pad_px``), and the pyramid stops at
+        ``track_coarsest_pad_px``; else the whole template, down to 24 px.
 
         Returns:
             (H or None, ECC correlation (0 if it failed), reason when it failed, region used).
@@ -452,7 +454,8 @@ class EccAligner:
                                      self.params.track_pad_px)
         if region is None:
             return None, 0.0, "prior quad outside the image", None
-        region = self._unclip(region, iw, ih)
+        if partial_support:
+            region = self._unclip(region, iw, ih)
         work = work_image(gray, region)
         side_work_px = math.sqrt(max(_quad_area(corners), 1.0)) * region.scale
         # The finest template level at most 1.3x the pad's size in the work image: a template
