@@ -108,6 +108,18 @@ def test_same_seed_same_trial() -> None:
     assert any(r.truth.flight_mode is FlightMode.OFFBOARD for r in a.records)  # the approach
 
 
+def test_a_pad_smaller_than_the_services_default_is_found_and_landed_on() -> None:
+    """The scenario's pad side reaches the detector and the controller: a 0.4 m pad, 0.4x
+    the 1 m they assume unless told, is below the detector's side band (0.45-2.5x), and was
+    never accepted: the landing ended 1.2 m off through the final action (measured). Truth:
+    the sim's touchdown on the pad."""
+    result = run_trial(TrialSpec(scenario="default", overrides=(("pad.size_m", 0.4),), seed=1,
+                                 max_sim_time_s=40.0))
+    assert result.outcome.success, result.outcome
+    assert result.outcome.touchdown_error_m < 0.03  # measured 1.4 cm
+    assert result.outcome.retries == 0
+
+
 def test_descents_while_not_tracking_counts_only_unsafe_descents() -> None:
     statuses = ["tracking", "coasting", "coasting", "lost", "tracking", "coasting", "coasting"]
     modes = ["descend", "descend", "track", "hold", "track", "land", "land"]

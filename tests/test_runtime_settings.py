@@ -158,3 +158,29 @@ def test_padland_up_sets_the_camera_of_the_scenario_the_sim_flies(tmp_path, monk
     mine = UpOptions(compose_file=compose, extra_env={
         "PADLAND_SIM_SCENARIO": "default", "PADLAND_CONTROLLER_TILT_COMPENSATION": "false"})
     assert "PADLAND_CONTROLLER_TILT_COMPENSATION" not in scenario_camera_env(mine)
+
+
+def test_padland_up_tells_the_detector_and_controller_the_pad_size_the_sim_flies(
+        tmp_path, monkeypatch) -> None:
+    """The pad's side from the scenario with its overrides, as padland up gives the sim them;
+    a setting the caller gave is kept."""
+    from services.launcher.up import UpOptions, scenario_camera_env
+
+    for name in ("PADLAND_SIM_SCENARIO", "PADLAND_SIM_SCENARIO_OVERRIDES",
+                 "PADLAND_DETECTOR_PAD_SIZE_M", "PADLAND_CONTROLLER_PAD_SIZE_M"):
+        monkeypatch.delenv(name, raising=False)
+    compose = tmp_path / "unused.yml"
+    env = scenario_camera_env(UpOptions(compose_file=compose, scenario="default"))
+    assert (env["PADLAND_DETECTOR_PAD_SIZE_M"], env["PADLAND_CONTROLLER_PAD_SIZE_M"]) == \
+        ("1.0", "1.0")  # scenario.py's pad
+    small = UpOptions(compose_file=compose, scenario="default",
+                      extra_env={"PADLAND_SIM_SCENARIO_OVERRIDES": '{"pad.size_m": 0.4}'})
+    env = scenario_camera_env(small)
+    assert (env["PADLAND_DETECTOR_PAD_SIZE_M"], env["PADLAND_CONTROLLER_PAD_SIZE_M"]) == \
+        ("0.4", "0.4")
+    monkeypatch.setenv("PADLAND_SIM_SCENARIO_OVERRIDES", '{"pad.size_m": 2.5}')
+    assert scenario_camera_env(UpOptions(compose_file=compose))[
+        "PADLAND_DETECTOR_PAD_SIZE_M"] == "2.5"
+    monkeypatch.setenv("PADLAND_DETECTOR_PAD_SIZE_M", "3")
+    assert "PADLAND_DETECTOR_PAD_SIZE_M" not in scenario_camera_env(UpOptions(
+        compose_file=compose))

@@ -183,6 +183,19 @@ def camera_env(camera: Any) -> dict[str, str]:
     return out
 
 
+def pad_env(pad: Any) -> dict[str, str]:
+    """The pad's side (a scenario's ``pad``) as the detector's and controller's env variables.
+
+    ``PADLAND_{DETECTOR,CONTROLLER}_PAD_SIZE_M``, those not in os.environ. Both assume a 1 m
+    pad unless told: the detector accepts only sizes near what that side gives at the
+    vehicle's height (a 0.4 m pad in the sim was never accepted, and the landing ended 1.2 m
+    off through the final action), and the controller takes the height from it.
+    """
+    return {var: json.dumps(float(pad.size_m)) for var in
+            ("PADLAND_DETECTOR_PAD_SIZE_M", "PADLAND_CONTROLLER_PAD_SIZE_M")
+            if var not in os.environ}
+
+
 def camera_kwargs(camera: Any) -> dict[str, Any]:
     """:func:`camera_settings` without those the environment sets (for in-process use)."""
     return {name: value for name, value in camera_settings(camera).items()

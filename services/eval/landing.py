@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -240,15 +241,20 @@ def run_trial(spec: TrialSpec) -> TrialResult:
 
     sim_time = SimTime()
     bus = LocalBus(sim_time)
-    detector_settings = DetectorSettings(backend=spec.detector, method=spec.method)
+    scene = sim_settings(spec).world_scenario()
+    # As padland up: the detector's and controller's pad side and camera are the scenario's.
+    pad_side = {} if "PADLAND_DETECTOR_PAD_SIZE_M" in os.environ else {
+        "pad_size_m": scene.pad.size_m}
+    detector_settings = DetectorSettings(backend=spec.detector, method=spec.method, **pad_side)
     detector = make_backend(detector_settings.backend, pad, detector_params_from(detector_settings))
     lenses = Lenses()
     detector_name = (f"{detector.name}/{detector_settings.method}" if detector.name == "feature"
                      else detector.name)  # as the detector shell names it
     track = PadTrack(tracker_params_from(TrackerSettings()))
-    # As padland up: the controller's camera settings are the scenario's camera.
+    controller_pad = {} if "PADLAND_CONTROLLER_PAD_SIZE_M" in os.environ else {
+        "pad_size_m": scene.pad.size_m}
     controller = LandingController(ControllerSettings(
-        preset=spec.controller, **camera_kwargs(sim_settings(spec).world_scenario().camera)
+        preset=spec.controller, **camera_kwargs(scene.camera), **controller_pad
     ).landing_config())
     gateway_settings = GatewaySettings(start_altitude_m=start_altitude_m(spec))
     link = InProcessLink(gateway_settings)

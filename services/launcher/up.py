@@ -51,7 +51,7 @@ from schemas import (
     decode,
     keys,
 )
-from services.controller.settings import camera_env
+from services.controller.settings import camera_env, pad_env
 from services.launcher.compose import (
     ComposeError,
     ServiceSpec,
@@ -526,19 +526,42 @@ def sim_scenario_name(opts: UpOptions) -> str:
             or SimSettings.model_fields["scenario"].default)
 
 
-def scenario_camera_env(opts: UpOptions) -> dict[str, str]:
-    """The controller's and gateway's camera settings for the scenario the sim will fly.
+def sim_world(opts: UpOptions) -> Any:
+    """The scenario the sim will fly, with its overrides.
 
-    Tilt compensation for a body-fixed camera, its position on the body. The scenario is the
-    one the sim gets: ``opts.scenario``, else ``PADLAND_SIM_SCENARIO`` from ``opts.extra_env``
-    (``padland eval landing --through-services`` passes it so), else from the environment, else
-    the sim's default. A variable the caller set (environment or ``extra_env``) is kept.
+    ``PADLAND_SIM_SCENARIO_OVERRIDES`` from ``opts.extra_env``, else from the environment.
+
+    Raises:
+        ValueError: an unknown scenario or a bad override (the settings check names it).
+    """
+    raw = (opts.extra_env.get("PADLAND_SIM_SCENARIO_OVERRIDES")
+           or os.environ.get("PADLAND_SIM_SCENARIO_OVERRIDES") or "{}")
+    try:
+        overrides = json.loads(raw)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"PADLAND_SIM_SCENARIO_OVERRIDES is not JSON: {exc}") from None
+    if not isinstance(overrides, dict):
+        raise ValueError("PADLAND_SIM_SCENARIO_OVERRIDES must be a JSON object")
+    return scenario(sim_scenario_name(opts), overrides)
+
+
+def scenario_camera_env(opts: UpOptions) -> dict[str, str]:
+    """The services' settings that must match the scenario the sim will fly.
+
+    The controller's and gateway's camera (tilt compensation for a body-fixed camera, its
+    position on the body), and the pad's side for the detector (the sizes it accepts) and the
+    controller (the height from the pad's size). The scenario is the one the sim gets:
+    ``opts.scenario``, else ``PADLAND_SIM_SCENARIO`` from ``opts.extra_env`` (``padland eval
+    landing --through-services`` passes it so), else from the environment, else the sim's
+    default, with its overrides. A variable the caller set (environment or ``extra_env``) is
+    kept.
     """
     try:
-        world = scenario(sim_scenario_name(opts))
+        world = sim_world(opts)
     except ValueError:
-        return {}  # an unknown scenario: the settings check names it
-    return {k: v for k, v in camera_env(world.camera).items() if k not in opts.extra_env}
+        return {}  # the settings check names it
+    env = {**camera_env(world.camera), **pad_env(world.pad)}
+    return {k: v for k, v in env.items() if k not in opts.extra_env}
 
 
 def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
@@ -594,8 +617,7 @@ def up(opts: UpOptions, out: Callable[[str], None] = print) -> int:
     try:
         # The gateway takes off to the start height of the scenario the sim flies.
         if "PADLAND_GATEWAY_START_ALTITUDE_M" not in {**os.environ, **opts.extra_env}:
-            overrides["PADLAND_GATEWAY_START_ALTITUDE_M"] = str(
-                scenario(sim_scenario_name(opts)).start.height_m)
+            overrides["PADLAND_GATEWAY_START_ALTITUDE_M"] = str(sim_world(opts).start.height_m)
     except ValueError:
         pass  # an unknown scenario: the settings check names it
     overrides.update(scenario_camera_env(opts))
