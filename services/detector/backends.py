@@ -433,8 +433,8 @@ class EccAligner:
                           params.direct_max_iterations, params.direct_eps)
 
     def refine(self, gray: np.ndarray, H0: np.ndarray,  # noqa: N803 (paper's H)
-               partial_support: bool = False,
-               ) -> tuple[np.ndarray | None, float, str, SearchRegion | None]:
+               partial_support: bool = False, ring: bool = True,
+               ) -> tuple[np.ndarray | None, float, str, SearchRegion | None, bool]:
         """Align the template to ``gray`` starting from ``H0`` (template -> image).
 
         With ``partial_support`` (a track's), a pad that ``H0`` puts partly outside the image is
@@ -442,8 +442,11 @@ class EccAligner:
         image's edge clips is worked finer (``track_pad_px``), and the pyramid stops at
         ``track_coarsest_pad_px``; else the whole template, down to 24 px.
 
+        With ``ring`` false, no ring of ground frames the template, whatever the contrast.
+
         Returns:
-            (H or None, ECC correlation (0 if it failed), reason when it failed, region used).
+            (H or None, ECC correlation (0 if it failed), reason when it failed, region used,
+            whether a ring framed the template).
         """
         ih, iw = gray.shape
         corners = project(H0, template_points(*self.template_size_px))[:4]
@@ -453,7 +456,7 @@ class EccAligner:
         region = SearchRegion.around(corners, iw, ih, self.params.roi_margin_frac, 32,
                                      self.params.track_pad_px)
         if region is None:
-            return None, 0.0, "prior quad outside the image", None
+            return None, 0.0, "prior quad outside the image", None, False
         if partial_support:
             region = self._unclip(region, iw, ih)
         work = work_image(gray, region)
@@ -476,13 +479,13 @@ class EccAligner:
         for _ in range(n_coarse):
             images.append(cv2.pyrDown(images[-1]))
         rho = 0.0
-        ground = self._ground_level(work, H, self.levels[top])
+        ground = self._ground_level(work, H, self.levels[top]) if ring else None
         for _ in range(n_coarse):
             H = _HALF_INV @ H @ _HALF  # noqa: N806
         for c in range(n_coarse, -1, -1):
             img = images[c]
             if min(img.shape) < 8:
-                return None, 0.0, "region too small", region
+                return None, 0.0, "region too small", region, ground is not None
             level = self.levels[top + c]
             ring = 0 if ground is None else self._ring_px(level)
             if ring:
@@ -501,7 +504,7 @@ class EccAligner:
                                                  (level.shape[1], level.shape[0]),
                                                  flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
                     if cv2.countNonZero(inside) < 16:  # the result's visible fraction is checked
-                        return None, 0.0, "the pad is not in the image", region
+                        return None, 0.0, "the pad is not in the image", region, ground is not None
                     rho, warp = cv2.findTransformECCWithMask(
                         level, img, inside, None, warp, cv2.MOTION_HOMOGRAPHY, self._criteria,
                         self.GAUSS)
@@ -509,14 +512,14 @@ class EccAligner:
                     rho, warp = cv2.findTransformECC(level, img, warp, cv2.MOTION_HOMOGRAPHY,
                                                      self._criteria, None, self.GAUSS)
             except cv2.error:
-                return None, 0.0, "ECC did not converge", region
+                return None, 0.0, "ECC did not converge", region, ground is not None
             H = warp.astype(np.float64)  # noqa: N806
             if ring:
                 H = H @ _shift(-ring)  # noqa: N806
             if c:
                 H = _HALF @ H @ _HALF_INV  # noqa: N806
         H_img = region.to_image() @ H @ np.linalg.inv(self._to_template[top])  # noqa: N806
-        return H_img, float(rho), "", region
+        return H_img, float(rho), "", region, ground is not None
 
     def _unclip(self, region: SearchRegion, image_w: int, image_h: int) -> SearchRegion:
         """``region`` at a finer scale if the image's edge clipped it (see ``track_pad_px``).
@@ -847,7 +850,27 @@ class DirectBackend:
         """
         # A track may follow the pad out of the frame; an acquisition needs it mostly inside
         # (the partial support fits pad-free noise better: calibration scores rose 0.04).
-        H, rho, why, region = self.aligner.refine(gray, H0, partial_support=not acquiring)  # noqa: N806
+        det, ringed = self._refine(gray, H0, name, min_correlation, acquiring, ring=True)
+        if acquiring and ringed and not det.valid:
+            # An acquisition's start may be a part of the pad, whose grey then stands out from
+            # the ground where the pad's does not (a blurred paper pad at 8 m: its white
+            # symbol): the ring then holds ECC to a wrong pose. Without it, ECC is free to
+            # find the whole pad (measured: 6 of 6 such frames found, none with the ring).
+            det, _ = self._refine(gray, H0, name, min_correlation, acquiring, ring=False)
+        return det
+
+    def _refine(self, gray: np.ndarray, H0: np.ndarray, name: str,  # noqa: N803
+                min_correlation: float, acquiring: bool, ring: bool) -> tuple[Detection, bool]:
+        """:meth:`refine`'s one ECC and its checks; and whether a ring framed the template."""
+        H, rho, why, region, ringed = self.aligner.refine(  # noqa: N806
+            gray, H0, partial_support=not acquiring, ring=ring)
+        return self._checked(gray, H, rho, why, region, name, min_correlation,
+                             acquiring), ringed
+
+    def _checked(self, gray: np.ndarray, H: np.ndarray | None, rho: float, why: str,  # noqa: N803
+                 region: SearchRegion | None, name: str, min_correlation: float,
+                 acquiring: bool) -> Detection:
+        """The detection ECC's result ``H`` makes, or why it is invalid (see :meth:`refine`)."""
         if H is None:
             return Detection(False, why, backend=name, search_region_px=_region_tuple(region))
         if rho < min_correlation:
