@@ -807,3 +807,28 @@ def test_a_track_of_a_pad_overfilling_the_view_is_worked_finer():
             assert det.valid, (height_m, det.reason)
             err = np.abs(det.centroid_px - diagonals_crossing(truth)).max()
             assert err <= 3.0, (height_m, (dx, dy), err)
+
+
+def test_auto_acquires_the_blurred_paper_pad_at_8_m():
+    """An acquisition's ringed ECC that fails is retried without the ring.
+
+    ``padland eval vision``'s own frames of the paper pad at 8 m in the blur condition (the
+    pad 25 px, blur sigma 2 px): the global search starts on the blurred white symbol, whose
+    grey stands out from the blurred ground, so ECC got a ring that held it to a wrong pose, and
+    none of the 6 was found (measured); with the retry all are, within 0.6 px of the renderer's
+    centre.
+    """
+    from services.eval import scenes, vision
+
+    pad = load_pad(PADS["paper"])
+    renderer = Renderer(pad, vision.PAD_SIZE_M, vision.GRID_GROUND_SEED)
+    frames = [s for s in scenes.grid_scenes(renderer, scenes.GridSpec(), 0)
+              if s.height_m == 8.0 and s.effect.name == "blur"]
+    assert len(frames) == 6
+    auto = make_backend("auto", pad)
+    for scene in frames:
+        image, truth = scenes.render_scene(renderer, scene)
+        auto.reset()
+        det = auto.detect(image)
+        assert det.valid, det.reason
+        assert np.abs(det.centroid_px - truth.centroid_px).max() <= 1.0
