@@ -100,6 +100,15 @@ class CameraIntrinsics(Message):
     cy_px: Float
     distortion: Annotated[tuple[Float, ...], Field(max_length=8)] = ()
 
+    @model_validator(mode="after")
+    def _distortion_is_opencvs(self) -> CameraIntrinsics:
+        # OpenCV takes 4, 5 or 8 of these; another count made the detector's undistortion
+        # raise on every frame (cv2.undistortPoints asserts the length).
+        if len(self.distortion) not in (0, 4, 5, 8):
+            raise ValueError(f"distortion needs 0, 4, 5 or 8 coefficients (OpenCV's order), "
+                             f"got {len(self.distortion)}")
+        return self
+
     @classmethod
     def from_hfov(cls, width_px: int, height_px: int, hfov_rad: float) -> CameraIntrinsics:
         """Square-pixel intrinsics of an ideal camera with the given horizontal field of view."""

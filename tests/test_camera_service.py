@@ -89,6 +89,11 @@ def test_bad_settings_exit_2_quoting_the_value(router) -> None:
                           timeout=60)
     assert proc.returncode == 2
     assert "rate_hz" in proc.stderr and "-5" in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "services.camera"], cwd=REPO, text=True,
+                          env=router.env(PADLAND_CAMERA_DISTORTION="[-0.03]"),
+                          capture_output=True, timeout=60)
+    assert proc.returncode == 2
+    assert "distortion needs 0, 4, 5 or 8 coefficients" in proc.stderr
 
 
 def test_video_file_source_publishes_its_frames(tmp_path, router, recorders) -> None:

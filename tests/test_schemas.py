@@ -160,6 +160,19 @@ def test_frame_with_wrong_data_length_rejected() -> None:
     assert "needs" in exc.value.problem
 
 
+@pytest.mark.parametrize("count", [1, 2, 3, 6, 7])
+def test_frame_with_a_distortion_opencv_cannot_use_rejected(count: int) -> None:
+    """OpenCV takes 0, 4, 5 or 8 coefficients; another count crashed the detector's lens."""
+    env = _envelope(samples()[0])
+    env["m"]["intrinsics"]["distortion"] = [0.01] * count
+    with pytest.raises(DecodeError) as exc:
+        decode(KEY, _repack(env), Frame)
+    assert "4, 5 or 8" in exc.value.problem
+    for ok in (0, 4, 5, 8):
+        env["m"]["intrinsics"]["distortion"] = [0.01] * ok
+        assert len(decode(KEY, _repack(env), Frame).intrinsics.distortion) == ok
+
+
 @pytest.mark.parametrize("payload", [b"", b"\xc1", b"\x93\x01\x02\x03", msgpack.packb([1, 2]),
                                      msgpack.packb({"v": 1}), b"\xff" * 100])
 def test_garbage_rejected(payload: bytes) -> None:
