@@ -527,9 +527,12 @@ def test_closed_loop_lands_on_the_pad(preset: str) -> None:
                  noise_px=0.0 if preset == "original" else 0.5)  # its 0.5 px square test
     t, e_x, e_y, theta, h, mode, phase, _, _ = log[-1]
     assert mode is SetpointMode.LAND and phase is P.LANDED, f"not landed: {t:.0f} s, {h:.2f} m"
-    # Algorithm 2's height, or where half the 1 m pad is in view (the view is W/fx h by H/fx h:
-    # 7.27 h^2 = 0.5 at 0.262 m), whichever comes first (the velocity lag may carry it lower).
-    land_m = max(PRESETS[preset].descent.land_height_m, math.sqrt(0.5 * FX_PX**2 / (W_PX * H_PX)))
+    # Algorithm 2's height, or where land_visible_fraction (0.75) of the 1 m pad is in view (the
+    # view is W/fx h by H/fx h: 7.27 h^2 = 0.75 at 0.321 m), whichever comes first (the velocity
+    # lag may carry it lower).
+    fraction = LandingConfig(preset=PRESETS[preset]).land_visible_fraction
+    land_m = max(PRESETS[preset].descent.land_height_m,
+                 math.sqrt(fraction * FX_PX**2 / (W_PX * H_PX)))
     assert 0.05 < h <= land_m
     assert abs(e_x) < 20.0 and abs(e_y) < 20.0  # Algorithm 2's condition
     assert abs(theta) < 0.05  # heading aligned at hand-over
