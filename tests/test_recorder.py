@@ -163,11 +163,16 @@ def test_replay_reruns_detector_and_tracker_with_the_same_observations(
     assert n >= 25 and f"{n} answered by the detector, 0 not" in proc.stdout
     got = observations.wait_count(n)
     states.wait_count(n)
+    # The replay starts mid-track: its first frame is an acquisition, whose ECC pyramid goes
+    # further down than a track's (``track_coarsest_pad_px``), so it ends within ECC's
+    # tolerance of the recorded track's pose, not on it (measured: 0.005 px); the tracks
+    # that follow start from there.
     for obs in got:
         before = recorded[obs.header.stamp_ns]
         assert obs.valid == before.valid and obs.inliers == before.inliers
         if obs.valid:
-            assert np.allclose(obs.corners_px, before.corners_px, atol=1e-6)
+            assert np.allclose(obs.corners_px, before.corners_px, atol=0.05), (
+                obs.header.seq, np.abs(np.subtract(obs.corners_px, before.corners_px)).max())
     assert sum(o.valid for o in got) >= n - 1
     assert states.messages[-1].status.value == "tracking"
 
@@ -189,10 +194,11 @@ def test_replay_reruns_detector_and_tracker_with_the_same_observations(
                    "--distortion=" + ",".join(str(v) for v in DEFAULT_CAMERA.distortion))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     again = observations.wait_count(start + 3)[start:]
-    for obs, before in zip(again, picked, strict=True):
+    for obs, before in zip(again, picked, strict=True):  # within ECC's tolerance, as above
         assert obs.valid == before.valid
         if obs.valid:
-            assert np.allclose(obs.corners_px, before.corners_px, atol=1e-6)
+            assert np.allclose(obs.corners_px, before.corners_px, atol=0.05), (
+                obs.header.seq, np.abs(np.subtract(obs.corners_px, before.corners_px)).max())
 
 
 def test_short_soak_samples_every_service_on_a_looped_recording(landing: dict,
