@@ -99,12 +99,13 @@ class CameraIntrinsics(Message):
     cx_px: Float
     cy_px: Float
     distortion: Annotated[tuple[Float, ...], Field(max_length=8)] = ()
+    # OpenCV takes 4, 5 or 8 coefficients; another count made the detector's undistortion raise
+    # on every frame (cv2.undistortPoints asserts the length).
+    DISTORTION_COUNTS: ClassVar[tuple[int, ...]] = (0, 4, 5, 8)
 
     @model_validator(mode="after")
     def _distortion_is_opencvs(self) -> CameraIntrinsics:
-        # OpenCV takes 4, 5 or 8 of these; another count made the detector's undistortion
-        # raise on every frame (cv2.undistortPoints asserts the length).
-        if len(self.distortion) not in (0, 4, 5, 8):
+        if len(self.distortion) not in self.DISTORTION_COUNTS:
             raise ValueError(f"distortion needs 0, 4, 5 or 8 coefficients (OpenCV's order), "
                              f"got {len(self.distortion)}")
         return self

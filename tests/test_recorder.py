@@ -165,13 +165,13 @@ def test_replay_reruns_detector_and_tracker_with_the_same_observations(
     states.wait_count(n)
     # The replay starts mid-track: its first frame is an acquisition, whose ECC pyramid goes
     # further down than a track's (``track_coarsest_pad_px``), so it ends within ECC's
-    # tolerance of the recorded track's pose, not on it (measured: 0.005 px); the tracks
-    # that follow start from there.
+    # tolerance of the recorded track's pose, not on it, and the tracks that follow start from
+    # there (measured: at most 0.012 px over the 30 frames).
     for obs in got:
         before = recorded[obs.header.stamp_ns]
         assert obs.valid == before.valid and obs.inliers == before.inliers
         if obs.valid:
-            assert np.allclose(obs.corners_px, before.corners_px, atol=0.05), (
+            assert np.allclose(obs.corners_px, before.corners_px, atol=0.02), (
                 obs.header.seq, np.abs(np.subtract(obs.corners_px, before.corners_px)).max())
     assert sum(o.valid for o in got) >= n - 1
     assert states.messages[-1].status.value == "tracking"
@@ -197,7 +197,7 @@ def test_replay_reruns_detector_and_tracker_with_the_same_observations(
     for obs, before in zip(again, picked, strict=True):  # within ECC's tolerance, as above
         assert obs.valid == before.valid
         if obs.valid:
-            assert np.allclose(obs.corners_px, before.corners_px, atol=0.05), (
+            assert np.allclose(obs.corners_px, before.corners_px, atol=0.02), (
                 obs.header.seq, np.abs(np.subtract(obs.corners_px, before.corners_px)).max())
 
 

@@ -7,6 +7,7 @@ from typing import ClassVar, Literal
 from pydantic import Field, model_validator
 from pydantic_settings import SettingsConfigDict
 
+from schemas import CameraIntrinsics
 from services.runtime.settings import ServiceSettings
 
 
@@ -39,7 +40,7 @@ class CameraSettings(ServiceSettings):
             raise ValueError("give all of fx_px, fy_px, cx_px, cy_px or none (then hfov_rad "
                              f"is used); got fx={self.fx_px} fy={self.fy_px} cx={self.cx_px} "
                              f"cy={self.cy_px}")
-        if len(self.distortion) not in (0, 4, 5, 8):
+        if len(self.distortion) not in CameraIntrinsics.DISTORTION_COUNTS:
             raise ValueError(f"distortion needs 0, 4, 5 or 8 coefficients (OpenCV's order: k1, "
                              f"k2, p1, p2[, k3[, k4, k5, k6]]), got {len(self.distortion)}")
         return self

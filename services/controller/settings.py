@@ -191,9 +191,15 @@ def pad_env(pad: Any) -> dict[str, str]:
     vehicle's height (a 0.4 m pad in the sim was never accepted, and the landing ended 1.2 m
     off through the final action), and the controller takes the height from it.
     """
-    return {var: json.dumps(float(pad.size_m)) for var in
-            ("PADLAND_DETECTOR_PAD_SIZE_M", "PADLAND_CONTROLLER_PAD_SIZE_M")
-            if var not in os.environ}
+    return {f"PADLAND_{service}_PAD_SIZE_M": json.dumps(float(pad.size_m))
+            for service in ("DETECTOR", "CONTROLLER")
+            if f"PADLAND_{service}_PAD_SIZE_M" not in os.environ}
+
+
+def pad_kwargs(pad: Any, service: str) -> dict[str, Any]:
+    """:func:`pad_env` as ``service``'s keyword (``DETECTOR``, ``CONTROLLER``; in-process use)."""
+    var = f"PADLAND_{service}_PAD_SIZE_M"
+    return {"pad_size_m": float(pad.size_m)} if var in pad_env(pad) else {}
 
 
 def camera_kwargs(camera: Any) -> dict[str, Any]:

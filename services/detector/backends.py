@@ -134,9 +134,9 @@ class BackendParams:
             ``2 * EccAligner.MIN_LEVEL_PX``, 24 px). A track starts within a few px of its
             pose; at the 24-30 px level the outline of a pad that reaches past the image's
             edge is a few blurred pixels, and ECC left the true pose from there for a wrong
-            optimum (measured on a screenshot pad at 0.5 m, 440 px: from its exact pose,
-            ended 45-56 px off, correlation 0.90, in 5 of 8 starts; with 40 px, 1.3-2.0 px in
-            8 of 8).
+            optimum (measured on a screenshot pad's landing frames at 0.5-0.44 m, 430-500 px,
+            from 0-5 px off its pose: 41-56 px off, correlation 0.89-0.90, in 9 of 32 starts;
+            with 40 px, every start 1.3-3.1 px off).
         direct_min_correlation: ECC correlation below which ``direct`` says invalid.
         direct_max_iterations: ECC iterations per pyramid level.
         direct_eps: ECC convergence threshold (change of the warp).

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -39,7 +38,7 @@ from schemas import Frame, Header, Observation, SetpointSent, Telemetry, TrackSt
 from services.assets import DEFAULT_PAD_PATH, load_pad
 from services.controller.__main__ import to_setpoint, track_input, vehicle_input
 from services.controller.landing import LandingController, LandingInputs
-from services.controller.settings import ControllerSettings, camera_kwargs
+from services.controller.settings import ControllerSettings, camera_kwargs, pad_kwargs
 from services.detector.__main__ import observation, prior_for, sides_for
 from services.detector.__main__ import params_from as detector_params_from
 from services.detector.backends import make_backend
@@ -243,18 +242,15 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     bus = LocalBus(sim_time)
     scene = sim_settings(spec).world_scenario()
     # As padland up: the detector's and controller's pad side and camera are the scenario's.
-    pad_side = {} if "PADLAND_DETECTOR_PAD_SIZE_M" in os.environ else {
-        "pad_size_m": scene.pad.size_m}
-    detector_settings = DetectorSettings(backend=spec.detector, method=spec.method, **pad_side)
+    detector_settings = DetectorSettings(backend=spec.detector, method=spec.method,
+                                         **pad_kwargs(scene.pad, "DETECTOR"))
     detector = make_backend(detector_settings.backend, pad, detector_params_from(detector_settings))
     lenses = Lenses()
     detector_name = (f"{detector.name}/{detector_settings.method}" if detector.name == "feature"
                      else detector.name)  # as the detector shell names it
     track = PadTrack(tracker_params_from(TrackerSettings()))
-    controller_pad = {} if "PADLAND_CONTROLLER_PAD_SIZE_M" in os.environ else {
-        "pad_size_m": scene.pad.size_m}
     controller = LandingController(ControllerSettings(
-        preset=spec.controller, **camera_kwargs(scene.camera), **controller_pad
+        preset=spec.controller, **camera_kwargs(scene.camera), **pad_kwargs(scene.pad, "CONTROLLER")
     ).landing_config())
     gateway_settings = GatewaySettings(start_altitude_m=start_altitude_m(spec))
     link = InProcessLink(gateway_settings)

@@ -38,6 +38,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from schemas import CameraIntrinsics
 from services.sim.camera_effects import CameraEffects
 from services.sim.camera_model import Mounting, Renderer, make_intrinsics
 from services.sim.dynamics import DynamicsParams
@@ -196,8 +197,9 @@ class CameraConfig:
         _finite(self, "mount_roll_deg", "mount_pitch_deg", "mount_yaw_deg", "exposure_s",
                 "illumination", "gain", "gamma", "read_noise", "full_well")
         _check(len(self.lever_arm_frd_m) == 3, "camera.lever_arm_frd_m needs 3 numbers")
-        _check(len(self.distortion) in (0, 4, 5, 8), f"camera.distortion needs 0, 4, 5 or 8 "
-               f"coefficients (OpenCV order), got {len(self.distortion)}")
+        _check(len(self.distortion) in CameraIntrinsics.DISTORTION_COUNTS,
+               f"camera.distortion needs 0, 4, 5 or 8 coefficients (OpenCV order), got "
+               f"{len(self.distortion)}")
         for name in ("exposure_s", "illumination", "read_noise", "full_well",
                      "stamp_jitter_s"):
             _check(getattr(self, name) >= 0, f"camera.{name} must be >= 0")
