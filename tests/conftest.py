@@ -28,6 +28,7 @@ from services.runtime import BusSettings, zenoh_config
 REPO = Path(__file__).resolve().parents[1]
 VEHICLE = "test1"
 READY_TIMEOUT_S = 30.0  # [s] generous: two slow cores, cold imports of cv2/zenoh
+MATCH_TIMEOUT_S = 5.0  # [s] for a put's subscriber; a test may also publish to no one
 # A 160x120 sim camera for tests that fly only MAVLink (cheaper frames), as a scenario override
 SMALL_CAMERA = '{"camera.width_px": 160, "camera.height_px": 120}'
 
@@ -206,8 +207,10 @@ def services(router: Router, peer: zenoh.Session) -> Iterator:
         yield start
     finally:
         for svc in reversed(started):
-            if svc.proc.poll() is None:
-                svc.stop()
+            if svc.proc.stdout is not None and not svc.proc.stdout.closed:
+                code, out = svc.stop()
+                # Shown by pytest only if the test failed: what the service said until then.
+                print(f"--- {svc.name} (exit {code}) ---\n{out[-4000:]}")
 
 
 TEST_SESSION_ID = secrets.randbits(63) or 1  # the test process as one publisher session
@@ -224,4 +227,27 @@ def put(session: zenoh.Session, vehicle: str, stream: tuple[str, str], msg: Mess
     if header.session_id == 0:
         header = header.model_copy(update={"session_id": TEST_SESSION_ID, "seq": next(_test_seq)})
         msg = msg.model_copy(update={"header": header})
-    session.put(keys.stream_key(vehicle, stream), encode(msg))
+    publisher = session.declare_publisher(keys.stream_key(vehicle, stream))
+    try:
+        wait_matched(publisher)
+        publisher.put(encode(msg))
+    finally:
+        publisher.undeclare()
+
+
+def wait_matched(publisher: zenoh.Publisher, timeout_s: float = MATCH_TIMEOUT_S) -> bool:
+    """Wait until ``publisher`` has a subscriber; False if none came within ``timeout_s``.
+
+    A service's liveliness token can reach this session before its subscriptions do (they
+    travel separately through the router), and a put before then is dropped here: a test that
+    sends one message and waits for the answer hung for 30 s (CI, 2026-12-21).
+    """
+    if publisher.matching_status.matching:
+        return True
+    matched = threading.Event()
+    listener = publisher.declare_matching_listener(
+        lambda status: matched.set() if status.matching else None)
+    try:
+        return publisher.matching_status.matching or matched.wait(timeout_s)
+    finally:
+        listener.undeclare()

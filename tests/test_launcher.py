@@ -85,6 +85,9 @@ def test_a_gateway_killed_in_the_approach_is_restarted_and_the_landing_completes
     come; if it has not yet, the new gateway asks for OFFBOARD itself."""
     if args:
         monkeypatch.setenv("PADLAND_SIM_COM_OF_LOSS_T_S", "0.3")
+        # RTL climbs to its return height first: 30 m by default, and at 3 m/s the climb
+        # before the new gateway's setpoints (about 3 s) then cost a 9 m descent (58 s a run).
+        monkeypatch.setenv("PADLAND_SIM_RTL_RETURN_ALT_M", "4")
     up = _start_up(tmp_path, *args)
     out = _kill_at(up, "phase=offboard", "gateway")
     assert up.returncode == 0, out

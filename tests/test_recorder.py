@@ -203,17 +203,20 @@ def test_replay_reruns_detector_and_tracker_with_the_same_observations(
 
 def test_short_soak_samples_every_service_on_a_looped_recording(landing: dict,
                                                                 tmp_path: Path) -> None:
-    """``padland soak`` for 0.4 min: the recorded landing loops through the real pipeline."""
+    """``padland soak`` for 0.25 min: the recorded landing loops through the real pipeline.
+
+    At 60 FPS (3x the recorded rate) the 27 s landing takes 9 s, so the 15 s cross a loop.
+    """
     proc = subprocess.run([sys.executable, "-m", "services.cli", "soak",
-                           landing["recording"]["path"], "--minutes", "0.4", "--out",
-                           str(tmp_path)], cwd=REPO, capture_output=True, text=True,
+                           landing["recording"]["path"], "--minutes", "0.25", "--fps", "60",
+                           "--out", str(tmp_path)], cwd=REPO, capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode in (0, 1), proc.stdout + proc.stderr  # 1: RSS grew (short warm-up)
     report = json.loads((tmp_path / "soak.json").read_text())
     services = report["services"]
     assert set(services) == {"router", "detector", "tracker", "controller", "replay"}
     n = len(report["t_s"])
-    assert n >= 15  # about one sample a second for 24 s
+    assert n >= 10  # about one sample a second for 15 s
     for name, s in services.items():
         # A Python process with its imports (the replay may still be starting at sample 0).
         assert len(s["rss_mb"]) == n and min(s["rss_mb"][n // 2:]) > 10, name

@@ -14,6 +14,10 @@ from services.runtime.settings import BusSettings
 EXIT_BUS_ERROR = 2  # like a configuration error: the endpoint or Zenoh config given is wrong
 log = logging.getLogger("padland.bus")
 
+# [ms] the retry period of a session opened before its router: 50 ms, then 1.5x up to 0.5 s
+CONNECT_RETRY_BEFORE_ROUTER = {"period_init_ms": 50, "period_max_ms": 500,
+                               "period_increase_factor": 1.5}
+
 
 def zenoh_config(settings: BusSettings, wait_for_connect: bool = True) -> zenoh.Config:
     """Build the session configuration.
@@ -44,6 +48,10 @@ def zenoh_config(settings: BusSettings, wait_for_connect: bool = True) -> zenoh.
         elif settings.zenoh_mode == "client":
             conf.insert_json5("connect/timeout_ms", json.dumps({"client": -1}))
             conf.insert_json5("connect/exit_on_failure", json.dumps({"client": False}))
+        if not wait_for_connect:
+            # Opened before its router: Zenoh retries after 1, 2, 4, 4 ... s by default, so the
+            # router, up 0.5 s after it starts, was seen only 2-3 s later.
+            conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY_BEFORE_ROUTER))
     if settings.zenoh_listen:
         conf.insert_json5("listen/endpoints", json.dumps(settings.zenoh_listen))
     return conf
