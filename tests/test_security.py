@@ -54,6 +54,8 @@ def _open(deployment: Deployment, role: str, **changes: object) -> zenoh.Session
             tls.pop(k, None)
         else:
             tls[k] = v
+    if changes:  # a refused party: it gives up after REFUSED_WITHIN_S, not the deployment's 10 s
+        conf["connect"]["timeout_ms"] = {conf["mode"]: int(REFUSED_WITHIN_S * 1000)}
     path = deployment.directory / f"trial-{role}-{len(changes)}-{time.monotonic_ns()}.json5"
     path.write_text(json.dumps(conf))
     return zenoh.open(zenoh.Config.from_file(str(path)))
