@@ -10,6 +10,7 @@ import pytest
 import zenoh
 from pydantic import ValidationError
 
+from services.detector.settings import DetectorSettings
 from services.runtime import BusSettings, zenoh_config
 from services.runtime.settings import CONFIG_ENV, ConfigFileError
 from services.tracker.settings import TrackerSettings
@@ -38,6 +39,15 @@ def test_endpoint_lists_from_env(monkeypatch) -> None:
     monkeypatch.setenv("PADLAND_ZENOH_CONNECT", "127.0.0.1:7447")
     with pytest.raises(ValidationError, match="needs a protocol"):
         BusSettings()
+
+
+def test_none_in_the_environment_unsets_an_optional_setting_only(monkeypatch) -> None:
+    assert DetectorSettings().pad_size_m == 1.0
+    monkeypatch.setenv("PADLAND_DETECTOR_PAD_SIZE_M", "none")
+    assert DetectorSettings().pad_size_m is None  # the detector then bounds no pad size
+    monkeypatch.setenv("PADLAND_DETECTOR_METHOD", "none")  # not optional: an error, not None
+    with pytest.raises(ValidationError, match="method"):
+        DetectorSettings()
 
 
 def test_bad_yaml_and_unknown_keys_are_errors(tmp_path, monkeypatch) -> None:

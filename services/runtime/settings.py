@@ -109,7 +109,9 @@ class _YamlSection(PydanticBaseSettingsSource):
 class ServiceSettings(BaseSettings):
     """Base of every settings class; subclasses set ``section`` and an env prefix."""
 
-    model_config = SettingsConfigDict(extra="forbid", env_nested_delimiter="__")
+    # "none" in the environment is None, so an optional setting (a pad size) can be unset there.
+    model_config = SettingsConfigDict(extra="forbid", env_nested_delimiter="__",
+                                      env_parse_none_str="none")
     section: ClassVar[str] = ""
 
     @classmethod
