@@ -47,8 +47,11 @@ from tests.conftest import REPO, free_port
 from tests.mutations import mutate, sample_messages
 
 VEHICLE = "uav1"
-ATTACK_S = 3.0  # [s] wall time of the setpoint flood (the issue's 3 s at 50 Hz)
+ATTACK_S = 3.0  # [s] the setpoint flood: the issue's 3 s at 50 Hz ...
 RATE_HZ = 50.0
+# ... counted in rounds, not wall time: a slow machine's rounds take longer than 20 ms, and
+# 3 s of them were 99 rounds on one run (2026-12-21), below a test's 100.
+ATTACK_ROUNDS = int(ATTACK_S * RATE_HZ)
 WALL_LIMIT_S = 420
 
 
@@ -163,8 +166,9 @@ def attacked_landing(tmp_path: Path, seed: int = 1) -> tuple[dict, collections.C
         deadline = time.monotonic() + WALL_LIMIT_S
         while not stranger.offboard.wait(0.2):
             assert proc.poll() is None and time.monotonic() < deadline, "no offboard phase"
-        end = time.monotonic() + ATTACK_S
-        while time.monotonic() < end and proc.poll() is None:
+        for _ in range(ATTACK_ROUNDS):
+            if proc.poll() is not None:
+                break
             stranger.attack_round(rng, samples)
             time.sleep(1.0 / RATE_HZ)  # pacing the flood at 50 Hz, not synchronisation
         stranger.put(keys.SETPOINT, encode(Setpoint(header=stranger.header(),
@@ -203,9 +207,8 @@ def wrong_role_secure_landing(tmp_path: Path, seed: int = 1, role: str = "tracke
         session = zenoh.open(zenoh.Config.from_file(str(conf)))
         h = dict(vehicle=VEHICLE, session_id=12345)
         samples = {type(m): m for m in sample_messages(VEHICLE)}
-        end = time.monotonic() + ATTACK_S
         seq = 0
-        while time.monotonic() < end and proc.poll() is None:
+        while seq < ATTACK_ROUNDS and proc.poll() is None:
             seq += 1
             for stream, msg in (
                     (keys.SETPOINT, Setpoint(header=Header(seq=seq, stamp_ns=0, **h),

@@ -183,7 +183,9 @@ def script(c: Client) -> dict[str, object]:
     seen["offboard_armed"] = c.command(176, 1, 6, 0)
     seen["offboard_shown"] = c.wait_mode(OFFBOARD, 3.0)
     c.setpoints_hz = 0.0
-    seen["offboard_loss_goes_to_rtl"] = c.wait_mode(RTL, 5.0)
+    # COM_OF_LOSS_T is 1 s; 5 s of wall time once passed without RTL on a loaded machine
+    # (2026-12-21: the whole PX4 script took 118 s there instead of about 50).
+    seen["offboard_loss_goes_to_rtl"] = c.wait_mode(RTL, 10.0)
     c.setpoints_hz = 10.0
     seen["setpoints_back_return_to_offboard"] = c.wait_mode(OFFBOARD, 5.0)
     seen["land"] = c.command(21, *[math.nan] * 7)
