@@ -21,5 +21,6 @@ HEADING_TOL_DEG = 5.0
 def test_pad_lands_with_the_default_backend(tmp_path, pad) -> None:
     data = _up(tmp_path, "--pad", str(pad))
     assert data["landed"] is True, data["_stdout"]
+    assert data["pad"] == str(pad)  # the summary names the pad it flew
     assert data["position_error_m"] < POSITION_TOL_M, data
     assert data["heading_error_deg"] < HEADING_TOL_DEG, data

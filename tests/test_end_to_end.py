@@ -12,10 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import cv2
 import pytest
 
-from services.sim.padgen import make_pad
 from tests.attacks import attacked_landing, wrong_role_secure_landing
 from tests.conftest import REPO
 
@@ -70,15 +68,6 @@ def test_same_seed_same_landing(default_landing: dict, tmp_path: Path) -> None:
     again = _up(tmp_path, "--seed", "1")
     for key in ("position_error_m", "heading_error_deg", "time_to_land_s", "frames"):
         assert again[key] == default_landing[key], key
-
-
-@pytest.mark.parametrize("seed", [7])
-def test_landing_on_another_pad_and_seed(tmp_path: Path, seed: int) -> None:
-    pad_path = tmp_path / "other_pad.png"
-    assert cv2.imwrite(str(pad_path), make_pad(400, seed=42))
-    data = _up(tmp_path, "--seed", str(seed), "--pad", str(pad_path))
-    _assert_precise_landing(data)
-    assert data["pad"] == str(pad_path)
 
 
 def test_split_deployment_jpeg_frames_through_the_router(tmp_path: Path) -> None:
