@@ -63,11 +63,18 @@ def test_default_landing(default_landing: dict) -> None:
         sim["frames"] - sim["frames_dropped"] - 5)
 
 
+# The same landing: where, how and when it touched down. Not `frames`: it counts the ground
+# truth until padland up stopped the run after the landed phase, and a loaded run once saw 542
+# against 541 (2026-12-21).
+SAME_LANDING_KEYS = ("position_error_m", "heading_error_deg", "time_to_land_s",
+                     "touchdown_sim_time_s")
+
+
 def test_same_seed_same_landing(default_landing: dict, tmp_path: Path) -> None:
     """Lockstep makes the landing independent of how fast the machine happens to be."""
     again = _up(tmp_path, "--seed", "1")
-    for key in ("position_error_m", "heading_error_deg", "time_to_land_s", "frames"):
-        assert again[key] == default_landing[key], key
+    for key in SAME_LANDING_KEYS:
+        assert again[key] == default_landing[key], (key, again[key], default_landing[key])
 
 
 def test_split_deployment_jpeg_frames_through_the_router(tmp_path: Path) -> None:
@@ -143,7 +150,7 @@ def test_attacks_leave_the_landing_identical(default_landing: dict, tmp_path: Pa
     """The issue's attacks by a stranger on the unsecured bus (tests/attacks.py), all at once."""
     data, sent = attacked_landing(tmp_path, seed=1)
     _assert_precise_landing(data)
-    for key in ("position_error_m", "heading_error_deg", "time_to_land_s", "frames"):
+    for key in SAME_LANDING_KEYS:
         assert data[key] == default_landing[key], (key, data[key], default_landing[key])
     assert sent["setpoint"] >= 100 and sent["replay"] > 0, sent
     rejects = data["rejects"]

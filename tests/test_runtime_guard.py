@@ -96,3 +96,14 @@ def test_verdict_needs_the_touchdown_on_the_pad() -> None:
     assert verdict(0.6) == (True, False)  # came down, off the pad
     assert verdict(0.6, pad_radius_m=1.0) == (True, True)
     assert verdict(21.6) == (True, False)  # the stranger-commanded landing
+
+
+def test_the_touchdown_instant_is_the_first_ground_contact_after_flight() -> None:
+    # On the ground at 0 s, flying at 1-2 s, down at 2.5 s, still down at 3 s (the run's end).
+    truth = [_truth(0, 0.0, 0.0, True), _truth(1, 3.0, 0.0, False), _truth(2, 1.0, 0.0, False),
+             _truth(2.5, 0.0, 0.1, True), _truth(3, 0.0, 0.1, True)]
+    s = summarise(truth, [], landed_phase=True, seed=1, wall_time_s=1.0, outcome="landed")
+    assert s.touchdown_sim_time_s == 2.5 and s.sim_time_s == 3.0 and s.frames == 5
+    flying = summarise(truth[:3], [], landed_phase=False, seed=1, wall_time_s=1.0,
+                       outcome="timeout")
+    assert flying.touchdown_sim_time_s is None

@@ -94,6 +94,7 @@ class Summary:
     position_error_m: float | None
     heading_error_deg: float | None
     time_to_land_s: float | None
+    touchdown_sim_time_s: float | None  # the touchdown's instant: in lockstep, set by the seed
     sim_time_s: float | None
     frames: int
     seed: int
@@ -136,6 +137,8 @@ def summarise(truth: Sequence[GroundTruth], sent: Sequence[SetpointSent], *, lan
         position_error_m=None if touchdown is None else round(touchdown.position_error_m, 4),
         heading_error_deg=None if touchdown is None else round(touchdown.heading_error_deg, 3),
         time_to_land_s=time_to_land,
+        touchdown_sim_time_s=(None if touchdown is None
+                              else round(touchdown.stamp_ns / NS_PER_S, 3)),
         sim_time_s=round(truth[-1].header.stamp_ns / NS_PER_S, 3) if truth else None,
         frames=len(truth), seed=seed, wall_time_s=round(wall_time_s, 3),
         latency_ms=latency_ms(sent), outcome=outcome, **extra)  # type: ignore[arg-type]
