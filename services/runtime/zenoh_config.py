@@ -29,7 +29,7 @@ def zenoh_config(settings: BusSettings, wait_for_connect: bool = True) -> zenoh.
     With ``wait_for_connect`` (services), a peer or client keeps trying its connect endpoints for
     ``connect_timeout_s`` and then fails to open rather than running alone, unconnected, for
     ever; without it (``padland up``'s observer, opened before its router) it opens at once and
-    connects whenever the endpoint appears.
+    connects whenever the endpoint appears, retrying every 50-500 ms.
 
     Raises:
         zenoh.ZError: if the file cannot be read or a value is rejected by Zenoh.
