@@ -410,15 +410,14 @@ class LandingController:
         """Algorithm 2's landing condition on the measured height, plus alignment (ours).
 
         Also (ours) when less than ``land_visible_fraction`` of the pad is in view (``visible``,
-        :meth:`visible_fraction`): the
-        detector is about to lose it, and the decision is better taken on a tracking state
-        than on a lost one. 0.75 (0.31 m for a 1 m pad with the default camera), not 0.5
-        (0.26 m): a pad whose detail is fine text (a screenshot) was tracked to 0.32 m only,
-        and landed after 2.75 retries a trial 10.4 cm off at 0.5, 1.8 cm off with 0.25 at 0.75
-        (4 trials); the drawn pads landed as before (1.48 against 1.51 cm, 10 trials).
-        Centred then within
-        ``land_overfill_error_px`` (40 px: at most 6 cm at 0.31 m with the default camera,
-        f = 205 px), since waiting for 20 px in wind ended in the loss.
+        :meth:`visible_fraction`): the detector is about to lose it, and the decision is better
+        taken on a tracking state than on a lost one. 0.75 (0.31 m for a 1 m pad with the
+        default camera), not 0.5 (0.26 m): a pad whose detail is fine text (a screenshot) was
+        tracked to 0.32 m only, and landed after 2.75 retries a trial 10.4 cm off at 0.5,
+        1.8 cm off with 0.25 at 0.75 (4 trials); the drawn pads landed as before (1.48 against
+        1.51 cm, 10 trials). Centred then within ``land_overfill_error_px`` (40 px: at most
+        6 cm at 0.31 m with the default camera, f = 205 px), since waiting for 20 px in wind
+        ended in the loss.
         """
         c = self.config
         if visible < c.land_visible_fraction:
