@@ -238,9 +238,10 @@ def put(session: zenoh.Session, vehicle: str, stream: tuple[str, str], msg: Mess
 def wait_matched(publisher: zenoh.Publisher, timeout_s: float = MATCH_TIMEOUT_S) -> bool:
     """Wait until ``publisher`` has a subscriber; False if none came within ``timeout_s``.
 
-    A service's liveliness token can reach this session before its subscriptions do (they
-    travel separately through the router), and a put before then is dropped here: a test that
-    sends one message and waits for the answer hung for 30 s (CI, 2026-12-21).
+    A service's liveliness token may reach this session before its subscriptions do (they
+    travel separately through the router), and a put before then would be dropped here. A test
+    that sends one message and waits for the answer hung for 30 s on CI (2026-12-21), cause
+    not found; this rules that one out.
     """
     if publisher.matching_status.matching:
         return True
