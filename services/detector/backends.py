@@ -840,36 +840,41 @@ class DirectBackend:
         self._last_H = None
 
     def refine(self, gray: np.ndarray, H0: np.ndarray, name: str,  # noqa: N803
-               min_correlation: float, acquiring: bool = False) -> Detection:
+               min_correlation: float, acquiring: bool = False,
+               min_scores: tuple[float, float] | None = None) -> Detection:
         """ECC from ``H0``, validated; a detection in image px.
 
         Valid when the ECC correlation reaches ``min_correlation``, the quad is plausible,
         enough of it is in the image, and, when ``acquiring`` or the pad is small (ECC then
         fits texture too), the ECC correlation plus the polar NCC at the result reaches
-        ``global_min_score``.
+        ``global_min_score`` (``min_scores``: (that, the tiny pad's) instead of this
+        backend's calibrated pair).
         """
         # A track may follow the pad out of the frame; an acquisition needs it mostly inside
         # (the partial support fits pad-free noise better: calibration scores rose 0.04).
-        det, ringed = self._refine(gray, H0, name, min_correlation, acquiring, ring=True)
+        det, ringed = self._refine(gray, H0, name, min_correlation, acquiring, ring=True,
+                                   min_scores=min_scores)
         if acquiring and ringed and not det.valid:
             # An acquisition's start may be a part of the pad, whose grey then stands out from
             # the ground where the pad's does not (a blurred paper pad at 8 m: its white
             # symbol): the ring then holds ECC to a wrong pose. Without it, ECC is free to
             # find the whole pad (measured: 6 of 6 such frames found, none with the ring).
-            det, _ = self._refine(gray, H0, name, min_correlation, acquiring, ring=False)
+            det, _ = self._refine(gray, H0, name, min_correlation, acquiring, ring=False,
+                                  min_scores=min_scores)
         return det
 
     def _refine(self, gray: np.ndarray, H0: np.ndarray, name: str,  # noqa: N803
-                min_correlation: float, acquiring: bool, ring: bool) -> tuple[Detection, bool]:
+                min_correlation: float, acquiring: bool, ring: bool,
+                min_scores: tuple[float, float] | None = None) -> tuple[Detection, bool]:
         """:meth:`refine`'s one ECC and its checks; and whether a ring framed the template."""
         H, rho, why, region, ringed = self.aligner.refine(  # noqa: N806
             gray, H0, partial_support=not acquiring, ring=ring)
         return self._checked(gray, H, rho, why, region, name, min_correlation,
-                             acquiring), ringed
+                             acquiring, min_scores), ringed
 
     def _checked(self, gray: np.ndarray, H: np.ndarray | None, rho: float, why: str,  # noqa: N803
                  region: SearchRegion | None, name: str, min_correlation: float,
-                 acquiring: bool) -> Detection:
+                 acquiring: bool, min_scores: tuple[float, float] | None = None) -> Detection:
         """The detection ECC's result ``H`` makes, or why it is invalid (see :meth:`refine`)."""
         if H is None:
             return Detection(False, why, backend=name, search_region_px=_region_tuple(region))
@@ -892,7 +897,8 @@ class DirectBackend:
                                                 float(det.centroid_px[1])),
                                          math.sqrt(det.width_px * det.height_px))
             side_px = math.sqrt(det.width_px * det.height_px)
-            min_score = self.min_score_tiny if side_px < TINY_PAD_PX else self.min_score
+            normal, tiny = min_scores or (self.min_score, self.min_score_tiny)
+            min_score = tiny if side_px < TINY_PAD_PX else normal
             if rho + ncc < min_score:
                 return Detection(False, f"ECC {rho:.2f} + polar NCC {ncc:.2f} < "
                                  f"{min_score:g}", backend=name,
@@ -977,6 +983,90 @@ def made_up_score(search: GlobalBackend, template_gray: np.ndarray) -> float:
     return _made_up_scores[key]
 
 
+def _square_blobs(strong: np.ndarray, min_side: float, min_density: float = 0.0
+                  ) -> list[tuple[float, float, float]]:
+    """Square-ish blobs of the binary map ``strong`` (closed over 5 px): (x, y, side) [px].
+
+    A blob is kept when its rotated bounding box is at least ``min_side`` a side, at most 2.5:1,
+    and at least ``min_density`` of its closed area is set in ``strong`` itself; largest first.
+    """
+    closed = cv2.morphologyEx(strong, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(closed)
+    out = []
+    for j in range(1, n):
+        area = stats[j, cv2.CC_STAT_AREA]
+        if area < min_side ** 2:
+            continue
+        x0, y0 = stats[j, cv2.CC_STAT_LEFT], stats[j, cv2.CC_STAT_TOP]
+        bw, bh = stats[j, cv2.CC_STAT_WIDTH], stats[j, cv2.CC_STAT_HEIGHT]
+        mine = labels[y0:y0 + bh, x0:x0 + bw] == j
+        if min_density > 0.0 and np.count_nonzero(strong[y0:y0 + bh, x0:x0 + bw][mine]) \
+                < min_density * area:
+            continue
+        ys, xs = np.nonzero(mine)
+        pts = np.column_stack((xs + x0, ys + y0)).astype(np.float32)
+        (cx, cy), (rw, rh), _ = cv2.minAreaRect(pts)
+        if min(rw, rh) < min_side or max(rw, rh) > 2.5 * min(rw, rh):
+            continue
+        out.append((float(area), float(cx), float(cy), math.sqrt(rw * rh)))
+    out.sort(reverse=True)
+    return [(x, y, side) for _, x, y, side in out]
+
+
+class ColourBlobs:
+    """Where a colour frame shows the pad's colours more than the rest of it does.
+
+    Grey alone can hide a pad that any eye finds at once: a green circuit board photo is as
+    bright as the sim's khaki grass, and its radially averaged grey is nearly flat, so the
+    radial NCC peaked on its central chip at a quarter of its size, or elsewhere (3.5 m: found
+    in 12 of 42 frames). Its colours are rare on the ground. Per (hue, saturation) bin, the
+    template's share of pixels over the frame's is a likelihood ratio of pad against ground
+    (Swain and Ballard's ratio histogram; the ground is most of the frame, so no ground model
+    is needed); pixels whose ratio reaches ``MIN_RATIO`` and which are set in at least
+    ``MIN_DENSITY`` of their closed blob (a dark frame's noise gives scattered hues) are the
+    pad's candidates. Chromatic pixels only (saturation >= ``S_MIN``, value >= ``V_MIN``),
+    and only for templates with at least ``MIN_CHROMATIC_FRACTION`` of them: a grey or white
+    pad has no colour to find (see :attr:`available`).
+    """
+
+    H_BINS, S_BINS = 30, 16
+    S_MIN, V_MIN = 40, 30
+    MIN_RATIO = 3.0
+    MIN_DENSITY = 0.5
+    MIN_CHROMATIC_FRACTION = 0.2
+    TEMPLATE_PX = 128  # the template's histogram is taken at this size
+
+    def __init__(self, template_bgr: np.ndarray) -> None:
+        small = cv2.resize(template_bgr, (self.TEMPLATE_PX, self.TEMPLATE_PX),
+                           interpolation=cv2.INTER_AREA)
+        hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
+        chromatic = self._chromatic(hsv)
+        self.chromatic_fraction = np.count_nonzero(chromatic) / chromatic.size
+        self._template_share = self._histogram(hsv, chromatic) / chromatic.size
+
+    @property
+    def available(self) -> bool:
+        """Whether the template has enough colour for this to find it."""
+        return self.chromatic_fraction >= self.MIN_CHROMATIC_FRACTION
+
+    def _chromatic(self, hsv: np.ndarray) -> np.ndarray:
+        return cv2.inRange(hsv, (0, self.S_MIN, self.V_MIN), (180, 255, 255))
+
+    def _histogram(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        return cv2.calcHist([hsv], [0, 1], mask, [self.H_BINS, self.S_BINS], [0, 180, 0, 256])
+
+    def blobs(self, bgr: np.ndarray, min_side_px: float) -> list[tuple[float, float, float]]:
+        """(x, y, side) [px of ``bgr``] of the pad-coloured blobs in ``bgr``, largest first."""
+        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+        chromatic = self._chromatic(hsv)
+        frame_share = self._histogram(hsv, chromatic) / chromatic.size
+        ratio = self._template_share / np.maximum(frame_share, 1.0 / chromatic.size)
+        likely = (ratio >= self.MIN_RATIO).astype(np.float32)
+        pad_coloured = cv2.calcBackProject([hsv], [0, 1], likely, [0, 180, 0, 256], 1)
+        pad_coloured &= chromatic  # 1 where likely, 0 elsewhere
+        return _square_blobs(pad_coloured, min_side_px, self.MIN_DENSITY)
+
+
 class GlobalBackend:
     """(Re)acquisition without keypoints: rotation-invariant NCC, polar rotation search, ECC.
 
@@ -1004,6 +1094,8 @@ class GlobalBackend:
         self.template_size_px = (int(gray.shape[1]), int(gray.shape[0]))
         self.direct = DirectBackend(gray, self.params)
         self.polar = self.direct.polar
+        colour = ColourBlobs(template_image) if template_image.ndim == 3 else None
+        self.colour = colour if colour is not None and colour.available else None
         # Radial profile over [0, 0.5] of the pad's side, rotation-averaged.
         self._profile = self.polar.template.mean(axis=0)
         self._profile_r = (np.arange(PolarMatcher.RADII) + 0.5) / PolarMatcher.RADII * 0.5
@@ -1100,22 +1192,7 @@ class GlobalBackend:
         gy = cv2.Sobel(work, cv2.CV_32F, 0, 1)
         mag = cv2.magnitude(gx, gy)
         strong = (mag > self.params.global_blob_gradient * float(np.median(mag))).astype(np.uint8)
-        closed = cv2.morphologyEx(strong, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(closed)
-        min_side = self.params.global_min_pad_px / 2.0
-        out = []
-        for j in range(1, n):
-            if stats[j, cv2.CC_STAT_AREA] < min_side ** 2:
-                continue
-            x0, y0 = stats[j, cv2.CC_STAT_LEFT], stats[j, cv2.CC_STAT_TOP]
-            bw, bh = stats[j, cv2.CC_STAT_WIDTH], stats[j, cv2.CC_STAT_HEIGHT]
-            ys, xs = np.nonzero(labels[y0:y0 + bh, x0:x0 + bw] == j)
-            pts = np.column_stack((xs + x0, ys + y0)).astype(np.float32)
-            (cx, cy), (rw, rh), _ = cv2.minAreaRect(pts)
-            if min(rw, rh) < min_side or max(rw, rh) > 2.5 * min(rw, rh):
-                continue
-            out.append((float(cx), float(cy), math.sqrt(rw * rh)))
-        return out
+        return _square_blobs(strong, self.params.global_min_pad_px / 2.0)
 
     def candidates(self, gray: np.ndarray, region: SearchRegion | None,
                    sizes_px: tuple[float, float] | None = None
@@ -1209,8 +1286,13 @@ class GlobalBackend:
         return kept
 
     def search(self, gray: np.ndarray, region: SearchRegion | None,
-               sizes_px: tuple[float, float] | None = None, name: str = "global") -> Detection:
-        """Candidates in ``region``, each verified by rotation search and ECC; the best."""
+               sizes_px: tuple[float, float] | None = None, name: str = "global",
+               colour: np.ndarray | None = None) -> Detection:
+        """Candidates in ``region``, each verified by rotation search and ECC; the best.
+
+        With ``colour`` (the BGR frame ``gray`` is of), a search that found nothing tries the
+        pad-coloured blobs too (:meth:`colour_search`).
+        """
         best = Detection(False, "global: no candidate", backend=name,
                          search_region_px=_region_tuple(region))
         for _, x, y, side, angle in self.candidates(gray, region, sizes_px):
@@ -1223,7 +1305,52 @@ class GlobalBackend:
                 best = det
             elif not best.valid and det.score is not None:
                 best = det
+        if not best.valid and colour is not None and self.colour is not None:
+            found = self.colour_search(gray, colour, region, sizes_px, name)
+            if found is not None:
+                return found
         return best
+
+    def colour_search(self, gray: np.ndarray, colour: np.ndarray, region: SearchRegion | None,
+                      sizes_px: tuple[float, float] | None, name: str) -> Detection | None:
+        """The pad at a pad-coloured blob (:class:`ColourBlobs`), or None.
+
+        Each of the largest ``global_blob_candidates`` blobs gets its rotation from the polar
+        NCC, then ECC. The score it needs is the uncalibrated ``global_min_score`` pair, not
+        the template's calibrated one: the calibration raises the score for templates whose
+        grey fits grey texture (a photo: to 1.73-1.79), and a blob of the pad's own colours,
+        rare on the ground, is no grey texture. The result must stay on its blob (centre
+        within 0.3 of its side, side 0.7-1.4x). Measured, ``padland eval vision`` grid: a
+        circuit-board photo 56.5 -> 100 % (blurred at 3.5-8 m it scored 1.75-1.77 against
+        its calibrated 1.79), 0 of 500 pad-free frames.
+        """
+        h, w = gray.shape
+        base = region or SearchRegion.full(w, h)
+        k = min(1.0, self.params.global_frame_width_px / (base.x1_px - base.x0_px))
+        base = SearchRegion(base.x0_px, base.y0_px, base.x1_px, base.y1_px, k)
+        blobs = self.colour.blobs(work_image(colour, base), self.params.global_min_pad_px / 2.0)
+        floor = (self.params.global_min_score, self.params.global_min_score_tiny)
+        for x, y, side in blobs[:self.params.global_blob_candidates]:
+            (ix, iy), = base.points_to_image(np.array([[x, y]]))
+            side_px = side / k
+            if sizes_px is not None and not sizes_px[0] <= side_px <= sizes_px[1]:
+                continue
+            (angle, ncc), = self.polar.rotations(gray, [(float(ix), float(iy))], [side_px])
+            ncc, _, cx, cy, cs, angle, _ = self._polish(
+                gray, (ncc, 0.0, float(ix), float(iy), side_px, angle, 1.0 / k))
+            H0 = _similarity(self.template_size_px, (cx, cy), cs, angle)  # noqa: N806
+            det = within_sides(self.direct.refine(gray, H0, name,
+                                                  self.params.global_min_correlation,
+                                                  acquiring=True, min_scores=floor), sizes_px)
+            if not det.valid:
+                continue
+            assert det.centroid_px is not None and det.width_px and det.height_px
+            found_px = math.sqrt(det.width_px * det.height_px)
+            if (math.hypot(det.centroid_px[0] - ix, det.centroid_px[1] - iy) <= 0.3 * side_px
+                    and 0.7 <= found_px / side_px <= 1.4):
+                det.search_region_px = _region_tuple(region)
+                return det
+        return None
 
     def detect(self, image: np.ndarray, prior: Prior | None = None,
                sides_px: Sides | None = None) -> Detection:
@@ -1232,6 +1359,7 @@ class GlobalBackend:
         Only sizes within ``sides_px`` too, when given.
         """
         gray = to_gray(image)
+        colour = image if image.ndim == 3 else None
         if prior is not None:
             side = math.sqrt(max(prior.width_px * prior.height_px, 1.0))
             region = SearchRegion.around(prior_corners(prior), gray.shape[1], gray.shape[0],
@@ -1239,8 +1367,8 @@ class GlobalBackend:
                                          1e9)
             if region is not None:
                 return self.search(gray, region, _both((0.6 * side, 1.6 * side), sides_px),
-                                   self.name)
-        return self.search(gray, None, sides_px, self.name)
+                                   self.name, colour)
+        return self.search(gray, None, sides_px, self.name, colour)
 
 
 class FiducialBackend:
@@ -1389,7 +1517,7 @@ class AutoBackend:
         self.params = params or BackendParams()
         gray = to_gray(template_image)
         self.template_size_px = (int(gray.shape[1]), int(gray.shape[0]))
-        self.global_search = GlobalBackend(gray, self.params)
+        self.global_search = GlobalBackend(template_image, self.params)
         self.direct = self.global_search.direct
         try:
             self.fiducial: FiducialBackend | None = FiducialBackend(gray, self.params)
@@ -1431,8 +1559,9 @@ class AutoBackend:
         det = self.track(gray, prior, sides_px)
         if det is None or not det.valid:
             if self.search_due():
-                whole = gray if full_image is None else to_gray(full_image())
-                det = self.acquire(whole, prior, last, sides_px)
+                whole = image if full_image is None else full_image()
+                det = self.acquire(to_gray(whole), prior, last, sides_px,
+                                   whole if whole.ndim == 3 else None)
             else:
                 det = Detection(False, f"lost for {self._misses} frames: searching every "
                                 f"{self.search_period}th frame", backend=self.name)
@@ -1540,17 +1669,20 @@ class AutoBackend:
         return (self._misses - start) % self.search_period == 0
 
     def acquire(self, gray: np.ndarray, prior: Prior | None,
-                last: np.ndarray | None, sides_px: Sides | None = None) -> Detection:
+                last: np.ndarray | None, sides_px: Sides | None = None,
+                colour: np.ndarray | None = None) -> Detection:
         """Step 2: acquisition around the prior (else ``last``), then in the full frame.
+
+        ``colour``: the BGR frame ``gray`` is of, for the global search's colour blobs.
 
         It changes no tracking state (the last homography, the misses), so it may run on
         another thread while the caller goes on, as long as the caller does not track
         meanwhile (:class:`services.detector.background.BackgroundAcquisition`).
         """
         region, side = self._acquisition_region(gray, prior, last)
-        det = self._acquire(gray, region, side, sides_px)
+        det = self._acquire(gray, region, side, sides_px, colour)
         if not det.valid and region is not None:
-            det = self._acquire(gray, None, None, sides_px)  # fall back to the full frame
+            det = self._acquire(gray, None, None, sides_px, colour)  # the full frame
         return det
 
     def settle(self, det: Detection) -> None:
@@ -1577,13 +1709,15 @@ class AutoBackend:
         return region, math.sqrt(max(_quad_area(corners), 1.0))
 
     def _acquire(self, gray: np.ndarray, region: SearchRegion | None,
-                 side_px: float | None, sides_px: Sides | None) -> Detection:
+                 side_px: float | None, sides_px: Sides | None,
+                 colour: np.ndarray | None = None) -> Detection:
         if self.fiducial is not None:
             det = within_sides(self.fiducial.search(gray, region, "auto/fiducial"), sides_px)
             if det.valid:
                 return det
         sizes = None if side_px is None else (0.6 * side_px, 1.6 * side_px)
-        return self.global_search.search(gray, region, _both(sizes, sides_px), "auto/global")
+        return self.global_search.search(gray, region, _both(sizes, sides_px), "auto/global",
+                                         colour)
 
 
 def make_backend(name: str, template_image: np.ndarray,

@@ -205,15 +205,17 @@ def detect_frame(backend: object, lenses: Lenses, image: np.ndarray,
     if lens is None:
         return backend.detect(image, prior, sides_px)  # type: ignore[attr-defined]
     # Gray first: every backend works on gray, and the remap costs a third less on one channel.
+    # ``auto``'s acquisitions also look for the pad's colours: they get the colour frame.
     gray = to_gray(image)
     pinhole_prior, sides = lens.prior(prior), lens.sides(sides_px)
     track_bounds = getattr(backend, "track_bounds", None)
     bounds = None if track_bounds is None else track_bounds(pinhole_prior, w, h)
+    whole = gray if track_bounds is None else image
     if bounds is None:
-        det = backend.detect(lens.undistort(gray), pinhole_prior, sides)  # type: ignore[attr-defined]
+        det = backend.detect(lens.undistort(whole), pinhole_prior, sides)  # type: ignore[attr-defined]
     else:
         # A track reads only near the pad: undistort just there (the whole frame if it needs
         # an acquisition).
         det = backend.detect(lens.undistort_within(gray, bounds), pinhole_prior,  # type: ignore[attr-defined]
-                             sides, full_image=lambda: lens.undistort(gray))
+                             sides, full_image=lambda: lens.undistort(whole))
     return lens.detection(det)
