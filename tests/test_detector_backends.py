@@ -537,7 +537,10 @@ def test_a_small_textured_pad_is_acquired_from_its_edge_blob(pads, renderers):
         det = make_backend("auto", pads["photo"]).detect(image)
         assert det.valid, (height_m, det.reason)
         assert corner_error(det.corners_px, truth, (0,))[0] <= CORNER_TOL_PX["auto"], height_m
-        plain = make_backend("auto", pads["photo"], BackendParams(global_blobs=False)).detect(image)
+        # Without the edge blobs, and in grey (the photo's colours would find it too: see
+        # test_colour_blobs_find_a_pad_of_the_grounds_brightness).
+        plain = make_backend("auto", pads["photo"], BackendParams(global_blobs=False)).detect(
+            cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
         found_without_blobs += plain.valid and corner_error(plain.corners_px, truth, (0,))[0] <= 3
     assert found_without_blobs < 3
 
@@ -832,3 +835,41 @@ def test_auto_acquires_the_blurred_paper_pad_at_8_m():
         det = auto.detect(image)
         assert det.valid, det.reason
         assert np.abs(det.centroid_px - truth.centroid_px).max() <= 1.0
+
+
+def green_board(photo: np.ndarray) -> np.ndarray:
+    """The photo's texture as a green board with the sim grass's brightness (grey ~110 +- 30).
+
+    R and B down and G up by amounts that keep the grey (BT.601) of every pixel: in grey the
+    board is as bright as the ground, in colour it is the only green there.
+    """
+    grey = cv2.cvtColor(photo, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    grey = (grey - grey.mean()) / grey.std() * 30.0 + 110.0
+    a = 40.0
+    board = np.dstack([grey - a, grey + a * (0.299 + 0.114) / 0.587, grey - a])
+    return np.clip(board, 0, 255).astype(np.uint8)
+
+
+def test_colour_blobs_find_a_pad_of_the_grounds_brightness(pads):
+    """A pad as bright as the ground but green, found from its colour blob alone; truth: the
+    renderer's corners (measured 0.56, 0.65, 1.30 px; the grey search, which this pad's edges
+    still serve, found the same). Pad-free frames give no blob that verifies, and a grey or a
+    black and white template has no colour model (its search is grey only)."""
+    board = green_board(pads["photo"])
+    renderer = Renderer(board, PAD_SIZE_M, ground_seed=7)
+    search = make_backend("global", board)
+    assert search.colour is not None
+    for height_m, yaw_rad in [(2.0, 0.3), (3.5, 2.2), (6.0, 4.4)]:
+        image, truth = shot(renderer, height_m, yaw_rad, (0.08 * height_m, -0.05 * height_m))
+        det = search.colour_search(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), image, None, None,
+                                   "global")
+        assert det is not None and det.valid, height_m
+        assert corner_error(det.corners_px, truth, (0,))[0] <= 1.5, height_m
+    far = np.array([500.0, 500.0, 0.0])
+    for i in range(12):
+        frame = renderer.render(np.array([3.0 * i, -2.0 * i, -(0.7 + 0.6 * i)]), 0.7 * i, far,
+                                0.0).copy()
+        assert search.colour_search(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY), frame, None, None,
+                                    "global") is None, i
+    assert make_backend("global", cv2.cvtColor(board, cv2.COLOR_BGR2GRAY)).colour is None
+    assert make_backend("global", pads["fiducial"]).colour is None
