@@ -25,13 +25,16 @@ import pytest
 from services.assets import DEFAULT_PAD_PATH, PHOTO_PAD_PATH, load_pad
 from services.detector.backends import (
     BACKEND_NAMES,
+    CALIBRATION_MARGIN,
     MAX_TEMPLATE_SIDE_PX,
     BackendParams,
     Prior,
     detection_from_homography,
     expected_sides_px,
+    made_up_scores,
     make_backend,
     prior_from_state,
+    square_template,
 )
 from services.detector.background import BackgroundAcquisition
 from services.detector.geometry import observation_from_corners
@@ -873,3 +876,34 @@ def test_colour_blobs_find_a_pad_of_the_grounds_brightness(pads):
                                     "global") is None, i
     assert make_backend("global", cv2.cvtColor(board, cv2.COLOR_BGR2GRAY)).colour is None
     assert make_backend("global", pads["fiducial"]).colour is None
+
+
+def test_a_pages_tiny_threshold_is_calibrated_on_blurred_noise_too():
+    """A page fits blurred ground far better than sharp ground when tiny: on 40 blurred
+    (sigma 2 px) pad-free renders at 4.5-6.5 m, the tiny threshold from sharp noise alone let
+    ``auto`` make up 19 pads (measured); from the blurred noise too, 1 (a 25 px fit at 1.70
+    against 1.69)."""
+    pad = page_pad()
+    backend = make_backend("auto", pad)
+    sharp, blurred = made_up_scores(backend.global_search, cv2.cvtColor(
+        square_template(pad), cv2.COLOR_BGR2GRAY))
+    assert blurred > sharp + 0.05
+    assert backend.direct.min_score_tiny == pytest.approx(blurred + CALIBRATION_MARGIN)
+    assert backend.direct.min_score == pytest.approx(max(sharp + CALIBRATION_MARGIN,
+                                                         BackendParams().global_min_score))
+    renderer = Renderer(pad, PAD_SIZE_M, ground_seed=5)
+    far = np.array([500.0, 500.0, 0.0])
+    frames = [cv2.GaussianBlur(renderer.render(np.array([3.0 * i, -2.0 * i, -(4.5 + 0.05 * i)]),
+                                               0.7 * i, far, 0.0), (0, 0), 2.0)
+              for i in range(40)]
+
+    def made_up() -> int:
+        found = 0
+        for frame in frames:
+            backend.reset()
+            found += backend.detect(frame).valid
+        return found
+
+    assert made_up() <= 1
+    backend.direct.min_score_tiny = backend.direct.min_score  # the sharp floor alone
+    assert made_up() >= 15

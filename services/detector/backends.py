@@ -196,9 +196,10 @@ class BackendParams:
             most 1.60 (default pad), true pads at least 1.65 (paper pad), 1.79 (the others).
         global_calibrate: raise ``global_min_score`` and ``global_min_score_tiny`` for a
             template that fits texture well: to the best score it reaches on pad-free 1/f
-            noise (:func:`made_up_score`) plus ``CALIBRATION_MARGIN``. Measured: a photo
-            reached 1.63 on that noise and 1.65 on the sim's grass, where it made up a pad in
-            114 of 500 pad-free frames at the fixed thresholds; the project's pads 1.21-1.40.
+            noise (:func:`made_up_scores`) plus ``CALIBRATION_MARGIN``; the tiny threshold
+            also over that noise blurred. Measured: a photo reached 1.63 on that noise and 1.65
+            on the sim's grass, where it made up a pad in 114 of 500 pad-free frames at the
+            fixed thresholds; the project's pads 1.21-1.40.
         fiducial_dictionary: ``cv2.aruco`` dictionary name, e.g. "DICT_APRILTAG_36h11".
         fiducial_ids: marker ids used (empty: every marker found in the template).
         fiducial_refine: refine the markers' homography with ECC over the whole pad (kept
@@ -944,7 +945,8 @@ class DirectBackend:
 
 CALIBRATION_FRAMES = 8  # pad-free 1/f-noise frames a template's made-up score is taken over
 CALIBRATION_MARGIN = 0.1  # thresholds sit this far above that score
-_made_up_scores: dict[tuple[bytes, str], float] = {}
+CALIBRATION_BLUR_PX = 2.0  # [px] Gaussian sigma of the blurred copies the tiny threshold sees
+_made_up_scores: dict[tuple[bytes, str], tuple[float, float]] = {}
 
 
 @functools.lru_cache(maxsize=1)
@@ -963,25 +965,36 @@ def _noise_frames(width_px: int = 640, height_px: int = 480) -> tuple[np.ndarray
     return tuple(frames)
 
 
-def made_up_score(search: GlobalBackend, template_gray: np.ndarray) -> float:
-    """The best ECC + polar NCC ``search`` reaches on pad-free noise (0 if nothing fits).
+@functools.lru_cache(maxsize=1)
+def _blurred_noise_frames() -> tuple[np.ndarray, ...]:
+    """:func:`_noise_frames` blurred by ``CALIBRATION_BLUR_PX`` (a defocused or moving camera)."""
+    return tuple(cv2.GaussianBlur(f, (0, 0), CALIBRATION_BLUR_PX) for f in _noise_frames())
 
-    A textured template (a photo) fits texture far better than a bold, plain one: this is how
-    much better, measured once per template and parameters (cached), before any frame.
+
+def made_up_scores(search: GlobalBackend, template_gray: np.ndarray) -> tuple[float, float]:
+    """The best ECC + polar NCC ``search`` reaches on pad-free noise: (sharp, sharp or blurred).
+
+    0 where nothing fits. A textured template (a photo) fits texture far better than a bold,
+    plain one: this is how much better, measured once per template and parameters (cached),
+    before any frame. Blurred noise is fitted better still by small pads: a white page with
+    fine text made up 13 pads in 500 pad-free frames of ``padland eval vision`` (16-20 px fits
+    scoring 1.69-1.72, 11 in its blur condition) at a threshold from sharp noise alone
+    (1.58 + 0.1); its best on the blurred noise was 1.70.
     """
     key = (hashlib.sha1(template_gray.tobytes() + repr(template_gray.shape).encode()).digest(),
            repr(search.params))
     if key not in _made_up_scores:
         direct = search.direct
         direct.min_score = direct.min_score_tiny = 0.0  # every fit that ECC accepts
-        best = 0.0
-        for frame in _noise_frames():
-            det = search.search(frame, None)
-            if det.valid and det.score is not None:
-                best = max(best, det.score)
-        _made_up_scores[key] = best
-    return _made_up_scores[key]
 
+        def best(frames: tuple[np.ndarray, ...]) -> float:
+            scores = [det.score for det in (search.search(f, None) for f in frames)
+                      if det.valid and det.score is not None]
+            return max(scores, default=0.0)
+
+        sharp = best(_noise_frames())
+        _made_up_scores[key] = (sharp, max(sharp, best(_blurred_noise_frames())))
+    return _made_up_scores[key]
 
 def _square_blobs(strong: np.ndarray, min_side: float, min_density: float = 0.0
                   ) -> list[tuple[float, float, float]]:
@@ -1101,9 +1114,14 @@ class GlobalBackend:
         self._profile_r = (np.arange(PolarMatcher.RADII) + 0.5) / PolarMatcher.RADII * 0.5
         self._radial_cache: dict[int, np.ndarray] = {}
         if self.params.global_calibrate:
-            floor = made_up_score(self, gray) + CALIBRATION_MARGIN
-            self.direct.min_score = max(self.params.global_min_score, floor)
-            self.direct.min_score_tiny = max(self.params.global_min_score_tiny, floor)
+            # The tiny threshold also over blurred noise: below 30 px, blur is where ECC fits
+            # texture best (the made-up pads of a page were tiny and mostly blurred). Sizes
+            # above keep the sharp floor: with the blurred one too, that page's detection fell
+            # from 76 to 50 % (docs/vision.md, *Calibration on blurred noise*).
+            sharp, blurred = made_up_scores(self, gray)
+            self.direct.min_score = max(self.params.global_min_score, sharp + CALIBRATION_MARGIN)
+            self.direct.min_score_tiny = max(self.params.global_min_score_tiny,
+                                             blurred + CALIBRATION_MARGIN)
 
     def reset(self) -> None:
         """Nothing to forget (acquisition is per frame)."""
