@@ -106,7 +106,10 @@ def test_a_track_undistorts_only_near_the_pad_and_finds_what_the_whole_frame_giv
             x0, y0, x1, y1 = bounds
             areas.append((x1 - x0) * (y1 - y0) / (640 * 480))
         det = detect_frame(region_path, lenses, image, INTRINSICS, None, None)
-        whole = lens.detection(whole_path.detect(lens.undistort(to_gray(image))))
+        # Tracks in grey; an acquisition on the undistorted colour frame, as detect_frame's
+        # (the colour blobs need it).
+        whole = lens.detection(whole_path.detect(lens.undistort(to_gray(image)),
+                                                 full_image=lambda: lens.undistort(image)))
         assert det.valid and whole.valid
         assert np.allclose(det.corners_px, whole.corners_px, atol=1e-9, rtol=0.0), i
         errors = [np.hypot(*(np.roll(det.corners_px, k, axis=0) - truth).T).max()
