@@ -6,6 +6,8 @@ renderer's ground-truth corners), never the detector's lens code.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 
@@ -109,7 +111,7 @@ def test_a_track_undistorts_only_near_the_pad_and_finds_what_the_whole_frame_giv
         # Tracks in grey; an acquisition on the undistorted colour frame, as detect_frame's
         # (the colour blobs need it).
         whole = lens.detection(whole_path.detect(lens.undistort(to_gray(image)),
-                                                 full_image=lambda: lens.undistort(image)))
+                                                 full_image=partial(lens.undistort, image)))
         assert det.valid and whole.valid
         assert np.allclose(det.corners_px, whole.corners_px, atol=1e-9, rtol=0.0), i
         errors = [np.hypot(*(np.roll(det.corners_px, k, axis=0) - truth).T).max()
