@@ -1520,7 +1520,7 @@ class AutoBackend:
     2. Otherwise (first frame, or a miss): acquisition in the region around the prior (or the
        last pose), then, if that fails too, in the full frame: markers first when the template
        has any (then refined by ECC), else the global search (rotation-invariant NCC, polar
-       rotation, ECC).
+       rotation, ECC; in a colour frame, then the pad-coloured blobs if that found nothing).
     3. After ``lost_search_after`` frames in a row without the pad, step 2 runs only on every
        ``lost_search_period``-th frame; the frames between are invalid without a search.
 
