@@ -881,8 +881,8 @@ def test_colour_blobs_find_a_pad_of_the_grounds_brightness(pads):
 def test_a_pages_tiny_threshold_is_calibrated_on_blurred_noise_too():
     """A page fits blurred ground far better than sharp ground when tiny: on 40 blurred
     (sigma 2 px) pad-free renders at 4.5-6.5 m, the tiny threshold from sharp noise alone let
-    ``auto`` make up 19 pads (measured); from the blurred noise too, 1 (a 25 px fit at 1.70
-    against 1.69)."""
+    ``auto`` make up 19 pads (measured); from the blurred noise too, 1 (a 25 px fit at 1.703
+    against 1.685)."""
     pad = page_pad()
     backend = make_backend("auto", pad)
     sharp, blurred = made_up_scores(backend.global_search, cv2.cvtColor(

@@ -996,6 +996,7 @@ def made_up_scores(search: GlobalBackend, template_gray: np.ndarray) -> tuple[fl
         _made_up_scores[key] = (sharp, max(sharp, best(_blurred_noise_frames())))
     return _made_up_scores[key]
 
+
 def _square_blobs(strong: np.ndarray, min_side: float, min_density: float = 0.0
                   ) -> list[tuple[float, float, float]]:
     """Square-ish blobs of the binary map ``strong`` (closed over 5 px): (x, y, side) [px].
@@ -1212,6 +1213,13 @@ class GlobalBackend:
         strong = (mag > self.params.global_blob_gradient * float(np.median(mag))).astype(np.uint8)
         return _square_blobs(strong, self.params.global_min_pad_px / 2.0)
 
+    def _work_region(self, gray: np.ndarray, region: SearchRegion | None) -> SearchRegion:
+        """``region`` (None: the whole frame) scaled to ``global_frame_width_px`` wide, at most."""
+        h, w = gray.shape
+        base = region or SearchRegion.full(w, h)
+        k = min(1.0, self.params.global_frame_width_px / (base.x1_px - base.x0_px))
+        return SearchRegion(base.x0_px, base.y0_px, base.x1_px, base.y1_px, k)
+
     def candidates(self, gray: np.ndarray, region: SearchRegion | None,
                    sizes_px: tuple[float, float] | None = None
                    ) -> list[tuple[float, float, float, float, float]]:
@@ -1224,10 +1232,8 @@ class GlobalBackend:
             region: the part searched (None: all of it).
             sizes_px: (smallest, largest) pad side searched [image px], None for all.
         """
-        h, w = gray.shape
-        base = region or SearchRegion.full(w, h)
-        k = min(1.0, self.params.global_frame_width_px / (base.x1_px - base.x0_px))
-        base = SearchRegion(base.x0_px, base.y0_px, base.x1_px, base.y1_px, k)
+        base = self._work_region(gray, region)
+        k = base.scale
         frames = [work_image(gray, base).astype(np.float32)]
         if _max_gradient(frames[0]) < self.params.global_min_gradient:
             return []
@@ -1342,10 +1348,8 @@ class GlobalBackend:
         circuit-board photo 56.5 -> 100 % (blurred at 3.5-8 m it scored 1.75-1.77 against
         its calibrated 1.79), 0 of 500 pad-free frames.
         """
-        h, w = gray.shape
-        base = region or SearchRegion.full(w, h)
-        k = min(1.0, self.params.global_frame_width_px / (base.x1_px - base.x0_px))
-        base = SearchRegion(base.x0_px, base.y0_px, base.x1_px, base.y1_px, k)
+        base = self._work_region(gray, region)
+        k = base.scale
         blobs = self.colour.blobs(work_image(colour, base), self.params.global_min_pad_px / 2.0)
         floor = (self.params.global_min_score, self.params.global_min_score_tiny)
         for x, y, side in blobs[:self.params.global_blob_candidates]:
@@ -1578,8 +1582,8 @@ class AutoBackend:
         if det is None or not det.valid:
             if self.search_due():
                 whole = image if full_image is None else full_image()
-                det = self.acquire(to_gray(whole), prior, last, sides_px,
-                                   whole if whole.ndim == 3 else None)
+                det = self.acquire(gray if full_image is None else to_gray(whole), prior, last,
+                                   sides_px, whole if whole.ndim == 3 else None)
             else:
                 det = Detection(False, f"lost for {self._misses} frames: searching every "
                                 f"{self.search_period}th frame", backend=self.name)

@@ -68,8 +68,9 @@ class BackgroundAcquisition:
         self._since_search += 1
         if self._pending is None and self._search_due():
             whole = image if full_image is None else full_image()  # colour, if it is
-            self._pending = self._pool.submit(self.backend.acquire, to_gray(whole), prior, last,
-                                              sides_px, whole if whole.ndim == 3 else None)
+            self._pending = self._pool.submit(
+                self.backend.acquire, gray if full_image is None else to_gray(whole), prior,
+                last, sides_px, whole if whole.ndim == 3 else None)
             self._since_search = 0
             self.searches += 1
             reason = "acquiring in the background"
