@@ -38,6 +38,7 @@ from services.detector.backends import (
 )
 from services.detector.background import BackgroundAcquisition
 from services.detector.geometry import observation_from_corners
+from services.eval.scenes import Photometric, apply_photometric
 from services.sim.camera_model import Renderer, pad_corners_px
 from services.sim.padgen import make_fiducial_pad, make_paper_pad
 from tests.conftest import REPO
@@ -907,3 +908,48 @@ def test_a_pages_tiny_threshold_is_calibrated_on_blurred_noise_too():
     assert made_up() <= 1
     backend.direct.min_score_tiny = backend.direct.min_score  # the sharp floor alone
     assert made_up() >= 15
+
+
+def light_figure_pad(side_px: int = 512) -> np.ndarray:
+    """A folder-icon-like pad: a light-blue figure with a thin outline on white.
+
+    Overexposed, the white and the light blue both clip, and the pad is a nearly plain
+    white square (as the Adwaita folder icon is in ``padland eval vision``'s bright frames).
+    """
+    img = np.full((side_px, side_px, 3), 255, np.uint8)
+    s = side_px / 16
+    body = (np.array([[2, 4], [7, 4], [8, 5], [14, 5], [14, 13], [2, 13]]) * s).astype(np.int32)
+    cv2.fillPoly(img, [body], (235, 200, 120))
+    cv2.polylines(img, [body], True, (150, 110, 50), max(1, side_px // 128))
+    cv2.circle(img, (int(8 * s), int(9.2 * s)), int(2 * s), (245, 225, 170), side_px // 64)
+    return img
+
+
+def test_clipped_highlights_are_searched_with_a_template_clipped_alike():
+    """Overexposed (the eval's bright condition), a light pad is found in 10 of 10 frames at
+    1-8 m; truth: the renderer's corners. Measured 2.2-3.5 px (clipped, the pad looks about
+    1.5 px smaller a side, to the grey search too). The grey search alone finds 4 of them;
+    overexposed pad-free frames give no pad."""
+    pad = light_figure_pad()
+    renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
+    search = make_backend("global", pad)
+    bright = Photometric("bright", gain=1.5, offset=20.0)
+    rng = np.random.default_rng(0)
+    frames = []
+    for height_m, yaw_rad in [(1.0, 0.3), (2.0, 1.1), (3.5, 2.2), (5.0, 3.0), (8.0, 5.5),
+                              (1.5, 4.0), (2.5, 5.0), (4.2, 0.9), (6.5, 1.7), (3.0, 2.9)]:
+        image, truth = shot(renderer, height_m, yaw_rad, (0.08 * height_m, -0.05 * height_m))
+        frames.append((cv2.cvtColor(apply_photometric(image, bright, rng), cv2.COLOR_BGR2GRAY),
+                       truth, height_m))
+    for gray, truth, height_m in frames:
+        det = search.search(gray, None)
+        assert det.valid, (height_m, det.reason)
+        assert corner_error(det.corners_px, truth, (0, 1, 2, 3))[0] <= 4.0, height_m
+    search.saturated_search = lambda *args: None  # the grey search alone
+    assert sum(search.search(gray, None).valid for gray, _, _ in frames) <= 5
+    del search.saturated_search
+    far = np.array([500.0, 500.0, 0.0])
+    for i in range(30):
+        frame = renderer.render(np.array([3.0 * i, -2.0 * i, -(0.7 + 0.25 * i)]), 0.7 * i, far, 0.0)
+        gray = cv2.cvtColor(apply_photometric(frame, bright, rng), cv2.COLOR_BGR2GRAY)
+        assert search.saturated_search(gray, None, None, "global") is None, i

@@ -1027,6 +1027,26 @@ def _square_blobs(strong: np.ndarray, min_side: float, min_density: float = 0.0
     return [(x, y, side) for _, x, y, side in out]
 
 
+SATURATED_GREY = 250  # a work-image pixel this bright is clipped (see saturated_search)
+MAX_BLOB_ASPECT = 1.4  # a blob's result at most this elongated (O_w / O_h either way)
+
+
+def _on_blob(det: Detection, centre_px: tuple[float, float], side_px: float) -> bool:
+    """Whether a blob's ``det`` is valid and stays on the blob, and is square enough.
+
+    Centre within 0.3 of the blob's side, side 0.7-1.4x, sides at most ``MAX_BLOB_ASPECT``:1
+    (a pad-free frame's one made-up pad from a colour blob was 12.6 x 21.8 px).
+    """
+    if not det.valid:
+        return False
+    assert det.centroid_px is not None and det.width_px and det.height_px
+    found_px = math.sqrt(det.width_px * det.height_px)
+    return (math.hypot(det.centroid_px[0] - centre_px[0], det.centroid_px[1] - centre_px[1])
+            <= 0.3 * side_px and 0.7 <= found_px / side_px <= 1.4
+            and max(det.width_px, det.height_px) <= MAX_BLOB_ASPECT * min(det.width_px,
+                                                                          det.height_px))
+
+
 class ColourBlobs:
     """Where a colour frame shows the pad's colours more than the rest of it does.
 
@@ -1106,6 +1126,7 @@ class GlobalBackend:
         self.params = params or BackendParams()
         gray = to_gray(template_image)
         self.template_size_px = (int(gray.shape[1]), int(gray.shape[0]))
+        self.template_gray = gray
         self.direct = DirectBackend(gray, self.params)
         self.polar = self.direct.polar
         colour = ColourBlobs(template_image) if template_image.ndim == 3 else None
@@ -1333,6 +1354,10 @@ class GlobalBackend:
             found = self.colour_search(gray, colour, region, sizes_px, name)
             if found is not None:
                 return found
+        if not best.valid:
+            found = self.saturated_search(gray, region, sizes_px, name)
+            if found is not None:
+                return found
         return best
 
     def colour_search(self, gray: np.ndarray, colour: np.ndarray, region: SearchRegion | None,
@@ -1364,12 +1389,53 @@ class GlobalBackend:
             det = within_sides(self.direct.refine(gray, H0, name,
                                                   self.params.global_min_correlation,
                                                   acquiring=True, min_scores=floor), sizes_px)
-            if not det.valid:
+            if _on_blob(det, (float(ix), float(iy)), side_px):
+                det.search_region_px = _region_tuple(region)
+                return det
+        return None
+
+    def saturated_search(self, gray: np.ndarray, region: SearchRegion | None,
+                         sizes_px: tuple[float, float] | None, name: str) -> Detection | None:
+        """The pad at a blob of clipped highlights, aligned with a template clipped alike.
+
+        Overexposed, a light pad clips to a plain white shape: the grey search's ECC compares
+        the template's greys with a flat 255 (a light-blue folder icon: correlation 0.44-0.78
+        in all 42 bright grid frames, none found). Pixels of the work image at
+        ``SATURATED_GREY`` or more form blobs (:func:`_square_blobs`, at least half dense); for
+        each of the largest ``global_blob_candidates``, the fraction f of its box that is
+        clipped says how much of the pad is, so the template is clipped at its own
+        (1 - f) quantile: what the camera does to it, whatever the gain. That template's polar
+        NCC gives the rotation and its ECC the homography, with the uncalibrated score pair
+        (as :meth:`colour_search`: a dense clipped square is no ground texture), and the
+        result must stay on its blob (:func:`_on_blob`). Runs only when everything else
+        found nothing. Measured: the folder's bright grid frames 0 -> 42 of 42, no made-up pad
+        in 500 pad-free frames for six pads.
+        """
+        base = self._work_region(gray, region)
+        k = base.scale
+        work = work_image(gray, base)
+        clipped = (work >= SATURATED_GREY).astype(np.uint8)
+        min_side = self.params.global_min_pad_px / 2.0
+        if cv2.countNonZero(clipped) < min_side ** 2:
+            return None
+        floor = (self.params.global_min_score, self.params.global_min_score_tiny)
+        blobs = _square_blobs(clipped, min_side, 0.5)
+        for x, y, side in blobs[:self.params.global_blob_candidates]:
+            (ix, iy), = base.points_to_image(np.array([[x, y]]))
+            side_px = side / k
+            if sizes_px is not None and not sizes_px[0] <= side_px <= sizes_px[1]:
                 continue
-            assert det.centroid_px is not None and det.width_px and det.height_px
-            found_px = math.sqrt(det.width_px * det.height_px)
-            if (math.hypot(det.centroid_px[0] - ix, det.centroid_px[1] - iy) <= 0.3 * side_px
-                    and 0.7 <= found_px / side_px <= 1.4):
+            half = side / 2.0
+            box = clipped[max(0, round(y - half)):round(y + half) + 1,
+                          max(0, round(x - half)):round(x + half) + 1]
+            level = self.direct.aligner.levels[0]
+            q = round(float(np.quantile(level, 1.0 - float(box.mean()))))
+            exposed = DirectBackend(np.minimum(self.template_gray, np.uint8(q)), self.params)
+            (angle, _), = exposed.polar.rotations(gray, [(float(ix), float(iy))], [side_px])
+            H0 = _similarity(self.template_size_px, (float(ix), float(iy)), side_px, angle)  # noqa: N806
+            det = within_sides(exposed.refine(gray, H0, name, self.params.global_min_correlation,
+                                              acquiring=True, min_scores=floor), sizes_px)
+            if _on_blob(det, (float(ix), float(iy)), side_px):
                 det.search_region_px = _region_tuple(region)
                 return det
         return None
