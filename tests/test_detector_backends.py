@@ -927,9 +927,9 @@ def light_figure_pad(side_px: int = 512) -> np.ndarray:
 
 def test_clipped_highlights_are_searched_with_a_template_clipped_alike():
     """Overexposed (the eval's bright condition), a light pad is found in 10 of 10 frames at
-    1-8 m; truth: the renderer's corners. Measured 2.2-3.5 px (clipped, the pad looks about
-    1.5 px smaller a side, to the grey search too). The grey search alone finds 4 of them;
-    overexposed pad-free frames give no pad."""
+    1-8 m; truth: the renderer's corners. Measured 0.87-3.14 px (the largest are the grey
+    search's own: clipped, the pad looks about 1.5 px smaller a side). The grey search alone
+    finds 4 of them; overexposed pad-free frames give no pad."""
     pad = light_figure_pad()
     renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
     search = make_backend("global", pad)
@@ -944,7 +944,7 @@ def test_clipped_highlights_are_searched_with_a_template_clipped_alike():
     for gray, truth, height_m in frames:
         det = search.search(gray, None)
         assert det.valid, (height_m, det.reason)
-        assert corner_error(det.corners_px, truth, (0, 1, 2, 3))[0] <= 4.0, height_m
+        assert corner_error(det.corners_px, truth, (0, 1, 2, 3))[0] <= 3.5, height_m
     search.saturated_search = lambda *args: None  # the grey search alone
     assert sum(search.search(gray, None).valid for gray, _, _ in frames) <= 5
     del search.saturated_search

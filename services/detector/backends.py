@@ -1031,6 +1031,15 @@ SATURATED_GREY = 250  # a work-image pixel this bright is clipped (see saturated
 MAX_BLOB_ASPECT = 1.4  # a blob's result at most this elongated (O_w / O_h either way)
 
 
+DISC_FRAC = 0.45  # of a blob's side: the disc whose clipped fraction is taken
+
+
+def _disc(shape: tuple[int, ...], centre: tuple[float, float], radius: float) -> np.ndarray:
+    """Boolean mask of the pixels within ``radius`` of ``centre`` in an image of ``shape``."""
+    yy, xx = np.ogrid[:shape[0], :shape[1]]
+    return (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 <= radius ** 2
+
+
 def _on_blob(det: Detection, centre_px: tuple[float, float], side_px: float) -> bool:
     """Whether a blob's ``det`` is valid and stays on the blob, and is square enough.
 
@@ -1394,22 +1403,50 @@ class GlobalBackend:
                 return det
         return None
 
+    def _exposure_lut(self, gray: np.ndarray, centre_px: tuple[float, float], side_px: float
+                      ) -> np.ndarray:
+        """The grey map that gives the template the frame's histogram at a candidate.
+
+        Over the inscribed disc (``DISC_FRAC`` of the side: rotation invariant) of the
+        template level nearest the pad's size and of the frame around ``centre_px``, each
+        template grey goes to the frame's grey at the same quantile (histogram
+        specification): clipping, gamma and per-channel saturation alike, as long as the
+        camera's response is monotone.
+        """
+        levels = self.direct.aligner.levels
+        i = min(range(len(levels)), key=lambda j: abs(max(levels[j].shape) - side_px))
+        level = levels[i]
+        lh, lw = level.shape
+        tpl = np.sort(level[_disc(level.shape, ((lw - 1) / 2, (lh - 1) / 2),
+                                  DISC_FRAC * min(lh, lw))])
+        r = DISC_FRAC * side_px
+        x, y = centre_px
+        x0, y0 = max(0, int(x - r)), max(0, int(y - r))
+        win = gray[y0:int(y + r) + 2, x0:int(x + r) + 2]
+        seen = np.sort(win[_disc(win.shape, (x - x0, y - y0), r)])
+        if not len(seen) or not len(tpl):
+            return np.arange(256, dtype=np.uint8)
+        # template grey -> its quantile (mid-rank) -> the frame's grey at that quantile
+        below = np.searchsorted(tpl, np.arange(256), side="left")
+        upto = np.searchsorted(tpl, np.arange(256), side="right")
+        quantile = (below + upto) / (2.0 * len(tpl))
+        lut = np.interp(quantile, (np.arange(len(seen)) + 0.5) / len(seen), seen)
+        return np.clip(np.rint(lut), 0, 255).astype(np.uint8)
+
     def saturated_search(self, gray: np.ndarray, region: SearchRegion | None,
                          sizes_px: tuple[float, float] | None, name: str) -> Detection | None:
-        """The pad at a blob of clipped highlights, aligned with a template clipped alike.
+        """The pad at a blob of clipped highlights, aligned with a template exposed alike.
 
-        Overexposed, a light pad clips to a plain white shape: the grey search's ECC compares
-        the template's greys with a flat 255 (a light-blue folder icon: correlation 0.44-0.78
-        in all 42 bright grid frames, none found). Pixels of the work image at
-        ``SATURATED_GREY`` or more form blobs (:func:`_square_blobs`, at least half dense); for
-        each of the largest ``global_blob_candidates``, the fraction f of its box that is
-        clipped says how much of the pad is, so the template is clipped at its own
-        (1 - f) quantile: what the camera does to it, whatever the gain. That template's polar
-        NCC gives the rotation and its ECC the homography, with the uncalibrated score pair
-        (as :meth:`colour_search`: a dense clipped square is no ground texture), and the
-        result must stay on its blob (:func:`_on_blob`). Runs only when everything else
-        found nothing. Measured: the folder's bright grid frames 0 -> 42 of 42, no made-up pad
-        in 500 pad-free frames for six pads.
+        Overexposed, a light pad clips to a nearly plain white shape: the grey search's ECC
+        compares the template's greys with a flat 255 (a light-blue folder icon: correlation
+        0.44-0.78 in all 42 bright grid frames, none found). Pixels of the work image at
+        ``SATURATED_GREY`` or more form blobs (:func:`_square_blobs`, at least half dense); at
+        each of the largest ``global_blob_candidates``, the template is given the frame's
+        histogram there (:meth:`_exposure_lut`): what the camera did to it, whatever the gain.
+        That template's polar NCC gives the rotation and its ECC the homography, with the
+        uncalibrated score pair (as :meth:`colour_search`: a dense clipped square is no ground
+        texture), and the result must stay on its blob (:func:`_on_blob`). Runs only when
+        everything else found nothing.
         """
         base = self._work_region(gray, region)
         k = base.scale
@@ -1425,12 +1462,8 @@ class GlobalBackend:
             side_px = side / k
             if sizes_px is not None and not sizes_px[0] <= side_px <= sizes_px[1]:
                 continue
-            half = side / 2.0
-            box = clipped[max(0, round(y - half)):round(y + half) + 1,
-                          max(0, round(x - half)):round(x + half) + 1]
-            level = self.direct.aligner.levels[0]
-            q = round(float(np.quantile(level, 1.0 - float(box.mean()))))
-            exposed = DirectBackend(np.minimum(self.template_gray, np.uint8(q)), self.params)
+            exposed = DirectBackend(cv2.LUT(self.template_gray, self._exposure_lut(
+                gray, (float(ix), float(iy)), side_px)), self.params)
             (angle, _), = exposed.polar.rotations(gray, [(float(ix), float(iy))], [side_px])
             H0 = _similarity(self.template_size_px, (float(ix), float(iy)), side_px, angle)  # noqa: N806
             det = within_sides(exposed.refine(gray, H0, name, self.params.global_min_correlation,
