@@ -925,7 +925,7 @@ def light_figure_pad(side_px: int = 512) -> np.ndarray:
     return img
 
 
-def test_clipped_highlights_are_searched_with_a_template_clipped_alike():
+def test_clipped_highlights_are_searched_with_a_template_exposed_alike():
     """Overexposed (the eval's bright condition), a light pad is found in 10 of 10 frames at
     1-8 m; truth: the renderer's corners. Measured 0.87-3.14 px (the largest are the grey
     search's own: clipped, the pad looks about 1.5 px smaller a side). The grey search alone
