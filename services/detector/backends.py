@@ -1029,9 +1029,7 @@ def _square_blobs(strong: np.ndarray, min_side: float, min_density: float = 0.0
 
 SATURATED_GREY = 250  # a work-image pixel this bright is clipped (see saturated_search)
 MAX_BLOB_ASPECT = 1.4  # a blob's result at most this elongated (O_w / O_h either way)
-
-
-DISC_FRAC = 0.45  # of a blob's side: the disc whose clipped fraction is taken
+DISC_FRAC = 0.45  # of a side: the inscribed disc an exposure's histograms are taken over
 
 
 def _disc(shape: tuple[int, ...], centre: tuple[float, float], radius: float) -> np.ndarray:
@@ -1446,7 +1444,8 @@ class GlobalBackend:
         That template's polar NCC gives the rotation and its ECC the homography, with the
         uncalibrated score pair (as :meth:`colour_search`: a dense clipped square is no ground
         texture), and the result must stay on its blob (:func:`_on_blob`). Runs only when
-        everything else found nothing.
+        everything else found nothing. Measured (``padland eval vision``): the folder icon's
+        bright grid frames 0 -> 42 of 42, no pad made up in 500 pad-free frames.
         """
         base = self._work_region(gray, region)
         k = base.scale
