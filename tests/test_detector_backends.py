@@ -953,3 +953,26 @@ def test_clipped_highlights_are_searched_with_a_template_exposed_alike():
         frame = renderer.render(np.array([3.0 * i, -2.0 * i, -(0.7 + 0.25 * i)]), 0.7 * i, far, 0.0)
         gray = cv2.cvtColor(apply_photometric(frame, bright, rng), cv2.COLOR_BGR2GRAY)
         assert search.saturated_search(gray, None, None, "global") is None, i
+
+
+def test_the_exposure_map_recovers_the_cameras_response(pads):
+    """At the renderer's true centre and size, the histogram specification maps the photo's
+    greys to what a known response made of them, clip(gain x grey + offset): within 4.0-13.3
+    grey levels on average (measured; 23-31 at worst, the rendered pad being blurrier than the
+    template) over the template's 5-95 % greys, where leaving the template as it is would be
+    off by 35 and 64 on average."""
+    pad = pads["photo"]
+    renderer = Renderer(pad, PAD_SIZE_M, ground_seed=7)
+    search = make_backend("global", pad)
+    lo, hi = np.percentile(search.template_gray, [5, 95]).astype(int)
+    greys = np.arange(lo, hi + 1)
+    for gain, offset in ((1.5, 20.0), (0.6, 10.0)):
+        want = np.clip(gain * greys + offset, 0, 255)
+        assert np.abs(greys - want).mean() > 25.0  # the map has something to do
+        for height_m, yaw_rad in [(2.0, 0.3), (3.5, 2.2), (5.0, 4.0)]:
+            image, truth = shot(renderer, height_m, yaw_rad)
+            seen = np.clip(gain * image.astype(np.float32) + offset, 0, 255).astype(np.uint8)
+            centroid, w, h, _ = observation_from_corners(truth)
+            lut = search._exposure_lut(cv2.cvtColor(seen, cv2.COLOR_BGR2GRAY),
+                                       (float(centroid[0]), float(centroid[1])), math.sqrt(w * h))
+            assert np.abs(lut[greys].astype(float) - want).mean() <= 15.0, (gain, height_m)
