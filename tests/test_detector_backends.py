@@ -26,6 +26,7 @@ from services.assets import DEFAULT_PAD_PATH, PHOTO_PAD_PATH, load_pad
 from services.detector.backends import (
     BACKEND_NAMES,
     CALIBRATION_MARGIN,
+    MAX_ACQUIRED_ASPECT,
     MAX_TEMPLATE_SIDE_PX,
     BackendParams,
     Prior,
@@ -976,3 +977,37 @@ def test_the_exposure_map_recovers_the_cameras_response(pads):
             lut = search._exposure_lut(cv2.cvtColor(seen, cv2.COLOR_BGR2GRAY),
                                        (float(centroid[0]), float(centroid[1])), math.sqrt(w * h))
             assert np.abs(lut[greys].astype(float) - want).mean() <= 15.0, (gain, height_m)
+
+
+def test_an_acquisition_is_square_enough_a_track_need_not_be(pads):
+    """The pad warped into a frame as a 1:a rectangle, and ECC started on that homography
+    (the truth): acquired, a 1.6:1 or 1.8:1 quad is refused for its aspect ratio; tracked, it
+    is followed (a pad may leave the view or turn its edge to a tilted camera). Over 12
+    in-process landings (`default`, `windy`, `far-start`, `moving`), the 4904 detections had
+    at most 1.24:1 (far-start, the pad at the edge of the view); the IDLE icon's one made-up
+    pad in 500 pad-free frames was 1.56:1. The calibration fits made-up pads of any shape: with
+    the bound, a QR code's best made-up tiny pad was left out and its tiny threshold fell from
+    1.87 to 1.76 (3 made-up pads in 500)."""
+    pad = pads["default"]
+    search = make_backend("global", pad)
+    assert search.direct.max_acquired_aspect == MAX_ACQUIRED_ASPECT  # calibration lifts it
+    gray = cv2.cvtColor(square_template(pad), cv2.COLOR_BGR2GRAY)
+    h, w = gray.shape
+    rng = np.random.default_rng(1)
+    for aspect in (1.0, 1.6, 1.8):
+        frame = cv2.GaussianBlur(rng.integers(60, 160, (480, 640), dtype=np.uint8), (0, 0), 1.5)
+        scale = np.diag([90.0 * math.sqrt(aspect) / w, 90.0 / math.sqrt(aspect) / h])
+        turn = np.array([[math.cos(0.3), -math.sin(0.3)], [math.sin(0.3), math.cos(0.3)]])
+        truth = np.eye(3)
+        truth[:2, :2] = turn @ scale
+        truth[:2, 2] = np.array([320.0, 240.0]) - truth[:2, :2] @ [(w - 1) / 2, (h - 1) / 2]
+        inside = cv2.warpPerspective(np.full_like(gray, 255), truth, (640, 480)) > 0
+        frame[inside] = cv2.warpPerspective(gray, truth, (640, 480))[inside]
+        acquired = search.direct.refine(frame, truth, "global", 0.8, acquiring=True)
+        tracked = search.direct.refine(frame, truth, "direct", 0.8)
+        assert tracked.valid, aspect
+        assert tracked.width_px / tracked.height_px == pytest.approx(aspect, rel=0.02)
+        if aspect == 1.0:
+            assert acquired.valid
+        else:
+            assert not acquired.valid and acquired.reason.startswith("acquired quad"), aspect

@@ -615,6 +615,7 @@ class EccAligner:
 
 
 MIN_VISIBLE_FRACTION = 0.3  # ECC results need this much of the pad inside the image
+MAX_ACQUIRED_ASPECT = 1.5  # O_w / O_h either way an acquired pad may have (DirectBackend)
 SMALL_PAD_PX = 45.0  # [px] below this side, tracked ECC results are verified like acquired ones
 TINY_PAD_PX = 30.0  # [px] below this side, global_min_score_tiny applies
 _GRID = (np.stack(np.meshgrid(np.linspace(0.05, 0.95, 10), np.linspace(0.05, 0.95, 10)),
@@ -835,6 +836,7 @@ class DirectBackend:
         # ECC + polar NCC a small or acquired pad needs (raised per template by calibration)
         self.min_score = self.params.global_min_score
         self.min_score_tiny = self.params.global_min_score_tiny
+        self.max_acquired_aspect = MAX_ACQUIRED_ASPECT
 
     def reset(self) -> None:
         """Forget the last homography."""
@@ -894,6 +896,11 @@ class DirectBackend:
             if not det.valid:
                 return det
             assert det.centroid_px is not None and det.width_px and det.height_px
+            aspect = max(det.width_px, det.height_px) / min(det.width_px, det.height_px)
+            if acquiring and aspect > self.max_acquired_aspect:
+                return Detection(False, f"acquired quad {aspect:.2f}:1, at most "
+                                 f"{self.max_acquired_aspect:g}:1", backend=name, score=rho,
+                                 search_region_px=_region_tuple(region))
             _, ncc = self.polar.rotation(gray, (float(det.centroid_px[0]),
                                                 float(det.centroid_px[1])),
                                          math.sqrt(det.width_px * det.height_px))
@@ -986,6 +993,7 @@ def made_up_scores(search: GlobalBackend, template_gray: np.ndarray) -> tuple[fl
     if key not in _made_up_scores:
         direct = search.direct
         direct.min_score = direct.min_score_tiny = 0.0  # every fit that ECC accepts
+        direct.max_acquired_aspect = math.inf  # of any shape: the bound comes on top
 
         def best(frames: tuple[np.ndarray, ...]) -> float:
             scores = [det.score for det in (search.search(f, None) for f in frames)
@@ -994,6 +1002,7 @@ def made_up_scores(search: GlobalBackend, template_gray: np.ndarray) -> tuple[fl
 
         sharp = best(_noise_frames())
         _made_up_scores[key] = (sharp, max(sharp, best(_blurred_noise_frames())))
+        direct.max_acquired_aspect = MAX_ACQUIRED_ASPECT
     return _made_up_scores[key]
 
 
