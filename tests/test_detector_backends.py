@@ -982,12 +982,12 @@ def test_the_exposure_map_recovers_the_cameras_response(pads):
 def test_an_acquisition_is_square_enough_a_track_need_not_be(pads):
     """The pad warped into a frame as a 1:a rectangle, and ECC started on that homography
     (the truth): acquired, a 1.6:1 or 1.8:1 quad is refused for its aspect ratio; tracked, it
-    is followed (a pad may leave the view or turn its edge to a tilted camera). Over 12
-    in-process landings (`default`, `windy`, `far-start`, `moving`), the 4904 detections had
-    at most 1.24:1 (far-start, the pad at the edge of the view); the IDLE icon's one made-up
-    pad in 500 pad-free frames was 1.56:1. The calibration fits made-up pads of any shape: with
-    the bound, a QR code's best made-up tiny pad was left out and its tiny threshold fell from
-    1.87 to 1.76 (3 made-up pads in 500)."""
+    is followed at its aspect (measured within 0.11 %; a pad may leave the view or turn its
+    edge to a tilted camera). Over 12 in-process landings (`default`, `windy`, `far-start`,
+    `moving`), the 4904 detections had at most 1.24:1 (far-start, the pad at the edge of the
+    view); the IDLE icon's one made-up pad in 500 pad-free frames was 1.56:1. The calibration
+    fits made-up pads of any shape: bounded there too, a QR code's tiny threshold fell from
+    1.87 to 1.76 (its best made-up tiny pad was elongated) and it made up 3 pads in 500."""
     pad = pads["default"]
     search = make_backend("global", pad)
     assert search.direct.max_acquired_aspect == MAX_ACQUIRED_ASPECT  # calibration lifts it
@@ -1006,7 +1006,7 @@ def test_an_acquisition_is_square_enough_a_track_need_not_be(pads):
         acquired = search.direct.refine(frame, truth, "global", 0.8, acquiring=True)
         tracked = search.direct.refine(frame, truth, "direct", 0.8)
         assert tracked.valid, aspect
-        assert tracked.width_px / tracked.height_px == pytest.approx(aspect, rel=0.02)
+        assert tracked.width_px / tracked.height_px == pytest.approx(aspect, rel=0.005)
         if aspect == 1.0:
             assert acquired.valid
         else:

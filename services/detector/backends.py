@@ -896,8 +896,9 @@ class DirectBackend:
             if not det.valid:
                 return det
             assert det.centroid_px is not None and det.width_px and det.height_px
-            aspect = max(det.width_px, det.height_px) / min(det.width_px, det.height_px)
-            if acquiring and aspect > self.max_acquired_aspect:
+            aspect = (max(det.width_px, det.height_px) / min(det.width_px, det.height_px)
+                      if acquiring else 1.0)
+            if aspect > self.max_acquired_aspect:
                 return Detection(False, f"acquired quad {aspect:.2f}:1, at most "
                                  f"{self.max_acquired_aspect:g}:1", backend=name, score=rho,
                                  search_region_px=_region_tuple(region))
@@ -1037,7 +1038,6 @@ def _square_blobs(strong: np.ndarray, min_side: float, min_density: float = 0.0
 
 
 SATURATED_GREY = 250  # a work-image pixel this bright is clipped (see saturated_search)
-MAX_BLOB_ASPECT = 1.4  # a blob's result at most this elongated (O_w / O_h either way)
 DISC_FRAC = 0.45  # of a side: the inscribed disc an exposure's histograms are taken over
 
 
@@ -1048,19 +1048,17 @@ def _disc(shape: tuple[int, ...], centre: tuple[float, float], radius: float) ->
 
 
 def _on_blob(det: Detection, centre_px: tuple[float, float], side_px: float) -> bool:
-    """Whether a blob's ``det`` is valid and stays on the blob, and is square enough.
+    """Whether a blob's ``det`` is valid and stays on the blob.
 
-    Centre within 0.3 of the blob's side, side 0.7-1.4x, sides at most ``MAX_BLOB_ASPECT``:1
-    (a pad-free frame's one made-up pad from a colour blob was 12.6 x 21.8 px).
+    Centre within 0.3 of the blob's side, side 0.7-1.4x. (How square it is, every acquisition
+    checks: ``MAX_ACQUIRED_ASPECT``.)
     """
     if not det.valid:
         return False
     assert det.centroid_px is not None and det.width_px and det.height_px
     found_px = math.sqrt(det.width_px * det.height_px)
     return (math.hypot(det.centroid_px[0] - centre_px[0], det.centroid_px[1] - centre_px[1])
-            <= 0.3 * side_px and 0.7 <= found_px / side_px <= 1.4
-            and max(det.width_px, det.height_px) <= MAX_BLOB_ASPECT * min(det.width_px,
-                                                                          det.height_px))
+            <= 0.3 * side_px and 0.7 <= found_px / side_px <= 1.4)
 
 
 class ColourBlobs:
@@ -1631,7 +1629,8 @@ class AutoBackend:
     2. Otherwise (first frame, or a miss): acquisition in the region around the prior (or the
        last pose), then, if that fails too, in the full frame: markers first when the template
        has any (then refined by ECC), else the global search (rotation-invariant NCC, polar
-       rotation, ECC; in a colour frame, then the pad-coloured blobs if that found nothing).
+       rotation, ECC; if that found nothing, the pad-coloured blobs of a colour frame, then
+       the blobs of clipped highlights).
     3. After ``lost_search_after`` frames in a row without the pad, step 2 runs only on every
        ``lost_search_period``-th frame; the frames between are invalid without a search.
 
